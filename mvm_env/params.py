@@ -1,0 +1,357 @@
+"""Car parameters: one frozen dataclass per structural unit of the paper, plus lookup tables.
+
+Defaults and their provenance are those of ``shared/PARAMETERS.md``; each field carries a
+``source`` ("paper", "derived" or "estimate") and a unit in its metadata, so a team with
+measured values knows what to replace first. Per-wheel masses and inertias are given per
+wheel; the physics works with the axle (two wheels) as the paper's structural unit.
+
+    >>> p = CarParams()                      # the default car
+    >>> p6 = p.replace(i12=6.0)              # change one value, keep the rest
+    >>> p.to_toml("car.toml"); CarParams.from_toml("car.toml") == p
+    True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+
+class ParameterError(ValueError):
+    """A car parameter (or parameter file) is invalid; the message names field, value and rule."""
+
+
+def _f(default, unit, source, rule="positive", doc=""):
+    return field(default=default, metadata={"unit": unit, "source": source, "rule": rule, "doc": doc})
+
+
+def _t(x, y, unit_x, unit_y, source, doc=""):
+    return field(
+        default_factory=lambda: Table(tuple(x), tuple(y)),
+        metadata={"unit": f"{unit_y} vs {unit_x}", "source": source, "rule": "table", "doc": doc},
+    )
+
+
+@dataclass(frozen=True)
+class Table:
+    """Piecewise-linear lookup table, clamped outside its x range."""
+
+    x: tuple
+    y: tuple
+
+    def __call__(self, q):
+        return np.interp(q, self.x, self.y)
+
+
+_I_GRID = (10, 25, 50, 75, 104, 150, 200, 250, 300, 400, 500)
+
+
+@dataclass(frozen=True)
+class Motor:
+    """Series wound DC motor DC/T4-48 (paper Table 1; equations X, XII)."""
+
+    R_s: float = _f(0.023, "ohm", "derived", doc="stator winding resistance; split of 0.063 is an estimate")
+    R_r: float = _f(0.040, "ohm", "derived", doc="rotor winding resistance")
+    J_r: float = _f(0.02, "kg*m^2", "estimate", doc="rotor inertia (~10 kg armature, r ~ 0.06 m)")
+    L_sr: Table = _t(_I_GRID, [1.568e-3, 1.556e-3, 1.514e-3, 1.451e-3, 1.359e-3, 1.196e-3, 1.024e-3,
+                               0.877e-3, 0.757e-3, 0.583e-3, 0.470e-3], "A", "H", "estimate",
+                     "mutual dynamic inductance; psi = 0.2355 tanh(I/150) Wb, 14.7 N*m at 104 A")
+    L_s: Table = _t(_I_GRID, [0.324e-3, 0.319e-3, 0.302e-3, 0.276e-3, 0.243e-3, 0.193e-3, 0.153e-3,
+                              0.128e-3, 0.114e-3, 0.102e-3, 0.099e-3], "A", "H", "estimate",
+                    "stator self dynamic inductance")
+    L_r: Table = _t(_I_GRID, [0.174e-3, 0.172e-3, 0.162e-3, 0.149e-3, 0.131e-3, 0.104e-3, 0.082e-3,
+                              0.069e-3, 0.061e-3, 0.055e-3, 0.053e-3], "A", "H", "estimate",
+                    "rotor self dynamic inductance")
+    M_res: Table = _t((0, 50, 100, 150, 200, 293.2, 400, 500, 600),
+                      (0.30, 0.38, 0.49, 0.61, 0.75, 1.06, 1.49, 1.98, 2.53), "rad/s", "N*m",
+                      "estimate", "bearing + brush friction on the rotor, 1.06 N*m at 2800 rpm")
+
+
+@dataclass(frozen=True)
+class Battery:
+    """Battery and wiring (equation XII). The supply voltage action is limited to V_batt."""
+
+    V_batt: float = _f(50.9, "V", "estimate", doc="EMF, 4 x 12 V AGM near full charge")
+    R_batt: float = _f(0.040, "ohm", "estimate", "nonnegative", "internal resistance, 4 x ~10 mOhm")
+    R_wire: float = _f(0.004, "ohm", "estimate", "nonnegative", "wires, contactor, fuse, lugs")
+
+
+@dataclass(frozen=True)
+class Powertrain:
+    """Chain drive (equation XI, omega_b = omega_motor / i12)."""
+
+    i12: float = _f(8.0, "-", "paper", "gear", "gear ratio z2/z1 (11/88)")
+    eta: float = _f(0.96, "-", "estimate", "efficiency", "single-stage roller chain efficiency")
+
+
+@dataclass(frozen=True)
+class FrontWheels:
+    """Freely rotating front wheels (equations I-III), per wheel."""
+
+    m_f: float = _f(3.5, "kg", "estimate", doc="mass per front wheel with rotating parts")
+    J_f: float = _f(0.142, "kg*m^2", "estimate", doc="inertia per front wheel, 0.65 m R^2")
+
+
+@dataclass(frozen=True)
+class RearWheels:
+    """Driven back wheels with shaft, sprocket and discs (equations IV-VI), per wheel."""
+
+    m_b: float = _f(5.0, "kg", "estimate", doc="mass per rear wheel with rotating parts")
+    J_b: float = _f(0.213, "kg*m^2", "estimate", doc="inertia per rear wheel, 0.65 m R^2 + 0.01")
+
+
+@dataclass(frozen=True)
+class Body:
+    """Vehicle body incl. driver and stator (equations VII-IX)."""
+
+    m_car: float = _f(176.2, "kg", "paper", doc="car mass without driver (all four wheels included)")
+    m_driver: float = _f(75.0, "kg", "estimate", "nonnegative", "driver mass")
+    l_f: float = _f(0.95, "m", "estimate", doc="CoG to front shaft")
+    l_b: float = _f(0.75, "m", "estimate", doc="CoG to back shaft")
+    w: float = _f(0.30, "m", "estimate", "nonnegative", "CoG height above the shafts' line")
+    g: float = _f(9.81, "m/s^2", "paper", doc="gravitational acceleration")
+
+
+@dataclass(frozen=True)
+class Tyre:
+    """Pacejka tyre, slip and rolling resistance (section 3.2)."""
+
+    R: float = _f(0.25, "m", "estimate", doc="effective wheel radius")
+    c1: float = _f(0.9, "-", "paper", doc="Pacejka peak friction (stiffness coefficient in the paper)")
+    c2: float = _f(1.4, "-", "paper", doc="Pacejka shape coefficient")
+    c3: float = _f(7.936, "-", "paper", doc="Pacejka coefficient (slip as a fraction)")
+    c4: float = _f(-10.0, "-", "paper", "finite", "Pacejka curvature coefficient")
+    v_eps: float = _f(0.2, "m/s", "derived", doc="low-speed floor of the slip denominator (see README)")
+    mu_roll: Table = _t((200, 400, 600, 800, 1000), (0.013, 0.014, 0.015, 0.016, 0.017), "N", "-",
+                        "estimate", "rolling coefficient per wheel vs its normal load, 3 bar")
+    roll_scale: float = _f(1.0, "-", "derived", "nonnegative", "multiplier on mu_roll (randomisation)")
+
+
+@dataclass(frozen=True)
+class Air:
+    """Air resistance F_air = C A rho v_rel^2 / 2 (section 3.2)."""
+
+    C: float = _f(0.5, "-", "estimate", "nonnegative", "drag coefficient")
+    A: float = _f(0.9, "m^2", "estimate", "nonnegative", "frontal area")
+    rho: float = _f(1.20, "kg/m^3", "estimate", "nonnegative", "air density at 20 C")
+    v_wind: float = _f(0.0, "m/s", "estimate", "finite", "head wind (> 0) or tail wind (< 0)")
+
+
+@dataclass(frozen=True)
+class Brakes:
+    """Divided brake system with four discs; the braking torque action is split front/rear."""
+
+    M_brake_max: float = _f(550.0, "N*m", "estimate", doc="total braking torque capacity (330 + 220)")
+    balance: float = _f(0.6, "-", "estimate", "fraction", "front share of the braking torque")
+
+
+UNITS = {
+    "motor": Motor, "battery": Battery, "powertrain": Powertrain, "front_wheels": FrontWheels,
+    "rear_wheels": RearWheels, "body": Body, "tyre": Tyre, "air": Air, "brakes": Brakes,
+}
+
+
+def _check_scalar(path, value, meta):
+    unit, rule = meta["unit"], meta["rule"]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{path} = {value!r}: must be a number in {unit}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"{path} = {value} {unit}: must be finite")
+    allowed = {
+        "positive": (value > 0, "> 0"),
+        "nonnegative": (value >= 0, ">= 0"),
+        "finite": (True, "finite"),
+        "efficiency": (0 < value <= 1, "in (0, 1]"),
+        "fraction": (0 <= value <= 1, "in [0, 1]"),
+        "gear": (0.5 <= value <= 50, "in [0.5, 50] (z2/z1 of a real chain drive)"),
+    }[rule]
+    if not allowed[0]:
+        raise ParameterError(f"{path} = {value} {unit}: must be {allowed[1]}")
+    return value
+
+
+def _check_table(path, value, meta):
+    if isinstance(value, dict):
+        extra = set(value) - {"x", "y"}
+        if extra or not {"x", "y"} <= set(value):
+            raise ParameterError(f"{path}: a table needs exactly the keys 'x' and 'y', got {sorted(value)}")
+        value = Table(tuple(value["x"]), tuple(value["y"]))
+    if not isinstance(value, Table):
+        raise ParameterError(f"{path} = {value!r}: must be a Table(x, y) ({meta['unit']})")
+    x = np.asarray(value.x, dtype=float)
+    y = np.asarray(value.y, dtype=float)
+    if x.ndim != 1 or y.ndim != 1 or len(x) != len(y) or len(x) < 1:
+        raise ParameterError(f"{path}: x has {len(value.x)} values, y has {len(value.y)}; "
+                             "they must be equal in length and non-empty")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise ParameterError(f"{path}: tables must hold finite numbers, got x={list(x)}, y={list(y)}")
+    if np.any(np.diff(x) <= 0):
+        raise ParameterError(f"{path}.x = {list(x)}: x values must be strictly increasing")
+    if np.any(y < 0):
+        raise ParameterError(f"{path}.y = {list(y)} ({meta['unit']}): values must be >= 0")
+    if path.endswith(("L_sr", "L_s", "L_r")) and np.any(y <= 0):
+        raise ParameterError(f"{path}.y = {list(y)} ({meta['unit']}): inductances must be > 0")
+    return Table(tuple(float(v) for v in x), tuple(float(v) for v in y))
+
+
+def _validate_unit(name, obj):
+    for f in fields(obj):
+        path = f"{name}.{f.name}"
+        value = getattr(obj, f.name)
+        check = _check_table if f.metadata["rule"] == "table" else _check_scalar
+        object.__setattr__(obj, f.name, check(path, value, f.metadata))
+
+
+for _name, _cls in UNITS.items():
+    _cls.__post_init__ = (lambda n: lambda self: _validate_unit(n, self))(_name)
+
+_FIELD_UNIT = {f.name: unit for unit, cls in UNITS.items() for f in fields(cls)}
+
+
+@dataclass(frozen=True)
+class CarParams:
+    """The whole car: one frozen dataclass per structural unit."""
+
+    motor: Motor = field(default_factory=Motor)
+    battery: Battery = field(default_factory=Battery)
+    powertrain: Powertrain = field(default_factory=Powertrain)
+    front_wheels: FrontWheels = field(default_factory=FrontWheels)
+    rear_wheels: RearWheels = field(default_factory=RearWheels)
+    body: Body = field(default_factory=Body)
+    tyre: Tyre = field(default_factory=Tyre)
+    air: Air = field(default_factory=Air)
+    brakes: Brakes = field(default_factory=Brakes)
+
+    def __post_init__(self):
+        for name, cls in UNITS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ParameterError(f"{name}: must be a {cls.__name__}, got {getattr(self, name)!r}")
+        self._check_whole_car()
+
+    # derived quantities -------------------------------------------------------------------
+    @property
+    def m0(self) -> float:
+        """Body mass incl. driver and stator, without the four wheels [kg] (derived)."""
+        return self.body.m_car + self.body.m_driver - 2 * self.front_wheels.m_f - 2 * self.rear_wheels.m_b
+
+    @property
+    def m_total(self) -> float:
+        return self.body.m_car + self.body.m_driver
+
+    def static_normal_loads(self):
+        """(N_f, N_b) on the shafts at rest [N] (equations VIII, IX with a_s = 0, I = 0)."""
+        b = self.body
+        l = b.l_f + b.l_b
+        N_b = self.m0 * b.g * b.l_f / l
+        return self.m0 * b.g - N_b, N_b
+
+    def _check_whole_car(self):
+        if self.m0 <= 0:
+            raise ParameterError(
+                f"body.m_car = {self.body.m_car} kg with m_driver = {self.body.m_driver} kg leaves "
+                f"m0 = {self.m0:.3f} kg for the body after the wheels: must be > 0")
+        N_f, N_b = self.static_normal_loads()
+        for name, N in (("N_f", N_f), ("N_b", N_b)):
+            if N < 0:
+                raise ParameterError(f"{name} = {N:.1f} N at rest: a wheel would lift (check body.l_f, body.l_b)")
+        b = self.body
+        # the algebraic loop (a_s, N_b) is solvable only if load transfer stays below this bound
+        if 2.0 * self.tyre.c1 * self.m0 * b.w / (b.l_f + b.l_b) >= self.m_total:
+            raise ParameterError(
+                f"body.w = {b.w} m: CoG too high for the wheelbase (2 c1 m0 w / l must be < m_total)")
+
+    # editing, files ------------------------------------------------------------------------
+    def replace(self, **changes) -> "CarParams":
+        """A copy with some values changed: ``replace(i12=6)`` or ``replace(**{"body.w": 0.3})``."""
+        per_unit: dict[str, dict] = {}
+        for key, value in changes.items():
+            if "." in key:
+                unit, name = key.split(".", 1)
+            else:
+                unit, name = _FIELD_UNIT.get(key), key
+            if unit not in UNITS or name not in {f.name for f in fields(UNITS[unit])}:
+                raise ParameterError(_unknown(key, list(_FIELD_UNIT)))
+            per_unit.setdefault(unit, {})[name] = value
+        new = {u: dataclasses.replace(getattr(self, u), **c) for u, c in per_unit.items()}
+        return dataclasses.replace(self, **new)
+
+    def to_dict(self) -> dict:
+        out = {}
+        for unit in UNITS:
+            obj = getattr(self, unit)
+            out[unit] = {}
+            for f in fields(obj):
+                v = getattr(obj, f.name)
+                out[unit][f.name] = {"x": list(v.x), "y": list(v.y)} if isinstance(v, Table) else v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict, *, where: str = "parameters") -> "CarParams":
+        if not isinstance(data, dict):
+            raise ParameterError(f"{where}: expected a table of structural units, got {type(data).__name__}")
+        units = {}
+        for unit, values in data.items():
+            if unit not in UNITS:
+                raise ParameterError(f"{where}: " + _unknown(unit, list(UNITS)))
+            if not isinstance(values, dict):
+                raise ParameterError(f"{where}: [{unit}] must be a table, got {values!r}")
+            names = [f.name for f in fields(UNITS[unit])]
+            for k in values:
+                if k not in names:
+                    raise ParameterError(f"{where}: [{unit}] " + _unknown(k, names))
+            units[unit] = UNITS[unit](**values)
+        return cls(**units)
+
+    @classmethod
+    def from_toml(cls, path) -> "CarParams":
+        """Load a car from TOML; keys missing from the file keep their defaults."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ParameterError(f"{path}: parameter file not found") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ParameterError(f"{path}: not valid TOML ({e})") from None
+        return cls.from_dict(data, where=str(path))
+
+    def to_toml(self, path) -> None:
+        Path(path).write_text(self.to_toml_string())
+
+    def to_toml_string(self) -> str:
+        lines = ["# mvm-env car parameters (SI units); see PARAMETERS.md for provenance"]
+        tables = []
+        for unit, values in self.to_dict().items():
+            lines.append(f"\n[{unit}]")
+            for f in fields(UNITS[unit]):
+                v = values[f.name]
+                if isinstance(v, dict):
+                    tables.append((f"{unit}.{f.name}", v, f.metadata))
+                else:
+                    lines.append(f"{f.name} = {v!r}  # {f.metadata['unit']}, {f.metadata['source']}")
+        for name, v, meta in tables:
+            lines.append(f"\n[{name}]  # {meta['unit']}, {meta['source']}")
+            lines.append(f"x = {[float(a) for a in v['x']]!r}")
+            lines.append(f"y = {[float(a) for a in v['y']]!r}")
+        return "\n".join(lines) + "\n"
+
+
+def _unknown(key, valid):
+    close = difflib.get_close_matches(key, valid, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"unknown key {key!r}{hint} (valid: {', '.join(valid)})"
+
+
+def describe(unit_cls) -> list[tuple[str, float, str, str, str]]:
+    """(name, default, unit, source, doc) rows of a structural unit, for docs and reports."""
+    rows = []
+    for f in fields(unit_cls):
+        d = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        rows.append((f.name, d, f.metadata["unit"], f.metadata["source"], f.metadata["doc"]))
+    return rows

@@ -1,0 +1,68 @@
+"""Index layout shared by the compiled kernels: state vector, parameter vector, tables, outputs.
+
+Module-level integers are compile-time constants for numba. ``pack(CarParams)`` turns a car
+into the flat float64 parameter vector ``p`` and the table array ``tab`` the kernels take.
+"""
+
+import numpy as np
+
+# --- state vector y -----------------------------------------------------------------------
+X, V_S, OMEGA_F, OMEGA_B, I_M = 0, 1, 2, 3, 4            # x [m], v_s [m/s], omega [rad/s], I [A]
+E_BATT, E_CU, E_MAG, E_RES, E_CHAIN = 5, 6, 7, 8, 9      # energies [J], integrated with the state
+E_SLIPF, E_SLIPB, E_ROLLF, E_ROLLB, E_AIR = 10, 11, 12, 13, 14
+E_BRAKEF, E_BRAKEB, E_STICK = 15, 16, 17
+N_STATE = 18
+STATE_NAMES = ("x", "v", "omega_f", "omega_b", "I", "E_batt", "E_cu", "E_mag", "E_res", "E_chain",
+               "E_slipf", "E_slipb", "E_rollf", "E_rollb", "E_air", "E_brakef", "E_brakeb", "E_stick")
+
+# --- parameter vector p (axle values: the paper's units are the wheel pairs) ---------------
+(P_R_S, P_R_R, P_R_BATT, P_R_WIRE, P_V_BATT, P_J_R, P_I12, P_ETA, P_M_F, P_J_F, P_M_B, P_J_B,
+ P_M0, P_L_F, P_L_B, P_W, P_G, P_R, P_C1, P_C2, P_C3, P_C4, P_V_EPS, P_ROLL_SCALE, P_CAIR,
+ P_V_WIND, P_BALANCE, P_M_BRAKE_MAX) = range(28)
+N_PARAM = 28
+
+# --- lookup tables tab[k, 0, :] = x, tab[k, 1, :] = y -------------------------------------
+T_LSR, T_LS, T_LR, T_MRES, T_MUROLL = 0, 1, 2, 3, 4
+N_TABLE = 5
+
+# --- outputs o (one evaluation of the right-hand side) ------------------------------------
+OUTPUT_NAMES = (
+    "a", "eps_f", "eps_b", "omega_motor", "M_motor", "M_res", "M_load", "M_wheel", "V", "I_dot",
+    "F_tf", "F_tb", "F_nf", "F_nb", "T_f", "T_b", "N_f", "N_b", "M_rollf", "M_rollb", "F_air",
+    "slip_f", "slip_b", "mu_f", "mu_b", "M_brakef", "M_brakeb", "P_batt",
+    "P_cu", "P_mag", "P_res", "P_chain", "P_slipf", "P_slipb", "P_rollf", "P_rollb", "P_air",
+    "P_brakef", "P_brakeb",
+)
+(O_A, O_EPS_F, O_EPS_B, O_OMEGA_MOT, O_M_MOTOR, O_M_RES, O_M_LOAD, O_M_WHEEL, O_V, O_I_DOT,
+ O_F_TF, O_F_TB, O_F_NF, O_F_NB, O_T_F, O_T_B, O_N_F, O_N_B, O_M_ROLLF, O_M_ROLLB, O_F_AIR,
+ O_SLIP_F, O_SLIP_B, O_MU_F, O_MU_B, O_M_BRAKEF, O_M_BRAKEB, O_P_BATT,
+ O_P_CU, O_P_MAG, O_P_RES, O_P_CHAIN, O_P_SLIPF, O_P_SLIPB, O_P_ROLLF, O_P_ROLLB, O_P_AIR,
+ O_P_BRAKEF, O_P_BRAKEB) = range(len(OUTPUT_NAMES))
+N_OUT = len(OUTPUT_NAMES)
+
+
+def pack(params):
+    """(p, tab) float64 arrays for the kernels from a ``CarParams``."""
+    m, bt, pt, fw, rw, b, t, a, br = (params.motor, params.battery, params.powertrain,
+                                      params.front_wheels, params.rear_wheels, params.body,
+                                      params.tyre, params.air, params.brakes)
+    p = np.zeros(N_PARAM)
+    p[P_R_S], p[P_R_R], p[P_R_BATT], p[P_R_WIRE] = m.R_s, m.R_r, bt.R_batt, bt.R_wire
+    p[P_V_BATT], p[P_J_R], p[P_I12], p[P_ETA] = bt.V_batt, m.J_r, pt.i12, pt.eta
+    p[P_M_F], p[P_J_F] = 2 * fw.m_f, 2 * fw.J_f
+    p[P_M_B], p[P_J_B] = 2 * rw.m_b, 2 * rw.J_b
+    p[P_M0], p[P_L_F], p[P_L_B], p[P_W], p[P_G] = params.m0, b.l_f, b.l_b, b.w, b.g
+    p[P_R], p[P_C1], p[P_C2], p[P_C3], p[P_C4] = t.R, t.c1, t.c2, t.c3, t.c4
+    p[P_V_EPS], p[P_ROLL_SCALE] = t.v_eps, t.roll_scale
+    p[P_CAIR], p[P_V_WIND] = 0.5 * a.C * a.A * a.rho, a.v_wind
+    p[P_BALANCE], p[P_M_BRAKE_MAX] = br.balance, br.M_brake_max
+    tables = (m.L_sr, m.L_s, m.L_r, m.M_res, t.mu_roll)
+    n = max(len(tb.x) for tb in tables)
+    tab = np.zeros((N_TABLE, 2, n))
+    for k, tb in enumerate(tables):
+        k_n = len(tb.x)
+        tab[k, 0, :k_n], tab[k, 1, :k_n] = tb.x, tb.y
+        # pad beyond the last point with increasing x and the last y: clamped extrapolation
+        tab[k, 0, k_n:] = tb.x[-1] + np.arange(1, n - k_n + 1)
+        tab[k, 1, k_n:] = tb.y[-1]
+    return p, tab

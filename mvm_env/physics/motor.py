@@ -1,0 +1,43 @@
+"""Series wound DC motor: electromagnetic torque (X) and the circuit equation (XII).
+
+Glossary: I motor current [A]; omega_motor rotor speed [rad/s]; L_sr, L_s, L_r mutual and self
+dynamic inductances [H] (lookup tables of I); M_res bearing + brush friction [N*m] (lookup of
+omega_motor); V supply voltage set by the chopper [V], 0 <= V <= V_batt.
+"""
+
+from numba import njit
+
+from .layout import T_LR, T_LS, T_LSR, T_MRES
+from .lookup import interp
+
+
+@njit(cache=True, inline="always")
+def electromagnetic_torque(I, tab):
+    """L_sr(I) I^2 (the first term of equation X); also the reaction M_motor on the body (IX)."""
+    return interp(tab, T_LSR, I) * I * I
+
+
+@njit(cache=True, inline="always")
+def friction_torque(omega_motor, tab):
+    """M_res(omega_motor): acts against rotation; at rest it is the holding capacity."""
+    return interp(tab, T_MRES, max(omega_motor, 0.0))
+
+
+@njit(cache=True, inline="always")
+def dynamic_inductance(I, tab):
+    """L_s(I) + L_r(I), the inductance in front of dI/dt in equation XII."""
+    return interp(tab, T_LS, I) + interp(tab, T_LR, I)
+
+
+@njit(cache=True, inline="always")
+def current_rate(V, I, omega_motor, R_total, tab):
+    """dI/dt from XII: V - R I - (L_s + L_r) dI/dt - L_sr omega I = 0.
+
+    The chopper cannot reverse the current (a series motor cannot regenerate): at I <= 0 the
+    current can only rise.
+    """
+    L_sr = interp(tab, T_LSR, I)
+    dI = (V - R_total * I - L_sr * omega_motor * I) / dynamic_inductance(I, tab)
+    if I <= 0.0 and dI < 0.0:
+        dI = 0.0
+    return dI

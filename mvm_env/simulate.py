@@ -1,0 +1,197 @@
+"""Run a control schedule on a car and return its telemetry (every output of paper section 5).
+
+    >>> tel = simulate(20.0, voltage=50.9)              # full voltage from exact rest
+    >>> tel.time_to(100.0)                              # [s]
+    >>> tel.energy_audit().residual_rel                 # energy balance, fraction of E_batt
+    >>> tel.to_csv("launch.csv")
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import CarParams
+from .physics import DEFAULT_DT, N_STATE, OUTPUT_NAMES, STATE_NAMES, pack, run_schedule
+from .physics import layout as L
+
+#: Telemetry arrays, in the paper's symbols (section 5) plus the audit's energies.
+TELEMETRY_FIELDS = (
+    "t", "x", "v", "a", "omega_f", "omega_b", "eps_f", "eps_b", "omega_motor", "M_motor", "I",
+    "V", "F_tf", "F_tb", "F_nf", "F_nb", "T_f", "T_b", "N_f", "N_b", "M_rollf", "M_rollb",
+    "F_air", "slip_f", "slip_b", "M_brakef", "M_brakeb", "P_batt", "E_batt",
+)
+
+
+class PhysicsError(RuntimeError):
+    """The simulation left the model's domain (e.g. a wheel lifted off the ground)."""
+
+
+@dataclass(frozen=True)
+class EnergyAudit:
+    """Battery energy against stored energy plus every loss [J] over a run."""
+
+    E_batt: float
+    kinetic: float
+    magnetic: float
+    losses: dict
+    residual: float
+
+    @property
+    def residual_rel(self) -> float:
+        return abs(self.residual) / max(self.E_batt, 1e-12)
+
+    def table(self) -> str:
+        rows = [("battery energy out", self.E_batt), ("kinetic energy (all masses, rotor)",
+                                                      self.kinetic),
+                ("magnetic energy stored", self.magnetic)]
+        rows += [(f"loss: {k}", v) for k, v in self.losses.items()]
+        rows.append(("residual", self.residual))
+        w = max(len(r[0]) for r in rows)
+        return "\n".join(f"{name:<{w}}  {val:12.3f} J" for name, val in rows)
+
+
+class Telemetry:
+    """Time series of one run; arrays are attributes named by the paper's symbols."""
+
+    def __init__(self, t, Y, O, params: CarParams):
+        self.params = params
+        self.t = t
+        self.states = Y
+        self.outputs = O
+        for j, name in enumerate(STATE_NAMES):
+            setattr(self, name, Y[:, j])
+        for j, name in enumerate(OUTPUT_NAMES):
+            if name not in ("I",):
+                setattr(self, name, O[:, j])
+
+    def __len__(self):
+        return len(self.t)
+
+    def as_dict(self, names=TELEMETRY_FIELDS) -> dict:
+        return {n: np.asarray(getattr(self, n)) for n in names}
+
+    def to_csv(self, path, names=TELEMETRY_FIELDS) -> None:
+        cols = self.as_dict(names)
+        with open(path, "w", newline="") as fh:
+            wr = csv.writer(fh)
+            wr.writerow(names)
+            wr.writerows(zip(*[cols[n] for n in names]))
+
+    def time_to(self, distance: float) -> float:
+        """First time the car has covered ``distance`` [m] (linear interpolation), or nan."""
+        idx = np.nonzero(self.x >= distance)[0]
+        if len(idx) == 0:
+            return math.nan
+        j = idx[0]
+        if j == 0:
+            return float(self.t[0])
+        x0, x1 = self.x[j - 1], self.x[j]
+        return float(self.t[j - 1] + (distance - x0) / (x1 - x0) * (self.t[j] - self.t[j - 1]))
+
+    def kinetic_energy(self) -> np.ndarray:
+        """Translation of every mass plus rotation of every wheel and the rotor [J]."""
+        p, _ = pack(self.params)
+        m_tot = p[L.P_M0] + p[L.P_M_F] + p[L.P_M_B]
+        J_back = p[L.P_J_B] + p[L.P_J_R] * p[L.P_I12] ** 2
+        return 0.5 * (m_tot * self.v ** 2 + p[L.P_J_F] * self.omega_f ** 2
+                      + J_back * self.omega_b ** 2)
+
+    def energy_audit(self, i: int = -1) -> EnergyAudit:
+        """Energy balance from the first sample to sample i (default: the end)."""
+        p, _ = pack(self.params)
+        d = self.states[i] - self.states[0]
+        R = {"R_s": p[L.P_R_S], "R_r": p[L.P_R_R], "R_batt": p[L.P_R_BATT],
+             "R_wire": p[L.P_R_WIRE]}
+        R_tot = sum(R.values())
+        losses = {f"copper {k}": d[L.E_CU] * r / R_tot for k, r in R.items()}
+        for name, j in _LOSS_STATES:
+            losses[name] = d[j]
+        losses = {k: float(v) for k, v in losses.items()}
+        ke = self.kinetic_energy()
+        kinetic = float(ke[i] - ke[0])
+        magnetic = float(d[L.E_MAG])
+        E_batt = float(d[L.E_BATT])
+        residual = E_batt - kinetic - magnetic - sum(losses.values())
+        return EnergyAudit(E_batt, kinetic, magnetic, losses, residual)
+
+
+_LOSS_STATES = (
+    ("M_res (bearings, brushes)", L.E_RES), ("chain (1 - eta)", L.E_CHAIN),
+    ("tyre slip front", L.E_SLIPF), ("tyre slip back", L.E_SLIPB),
+    ("rolling front", L.E_ROLLF), ("rolling back", L.E_ROLLB), ("aero", L.E_AIR),
+    ("brakes front", L.E_BRAKEF), ("brakes back", L.E_BRAKEB),
+    ("stop within a step", L.E_STICK),
+)
+
+
+def _schedule(value, name, n_ctrl, control_dt, lo, hi, unit):
+    """One value per control interval from a constant, a callable of t, or an array."""
+    if callable(value):
+        arr = np.array([float(value(c * control_dt)) for c in range(n_ctrl)])
+    else:
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 0:
+            arr = np.full(n_ctrl, float(arr))
+        elif arr.ndim != 1 or len(arr) != n_ctrl:
+            raise ValueError(f"{name}: an array schedule needs one value per control interval "
+                             f"({n_ctrl} for this duration and control_dt), got shape {arr.shape}")
+    bad = ~np.isfinite(arr) | (arr < lo) | (arr > hi)
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise ValueError(f"{name}[{j}] = {arr[j]} {unit} at t = {j * control_dt:g} s: "
+                         f"must be finite and in [{lo}, {hi}] {unit}")
+    return arr
+
+
+def _steps(interval, dt, name):
+    n = round(interval / dt)
+    if n < 1 or abs(n * dt - interval) > 1e-9 * max(interval, dt):
+        raise ValueError(f"{name} = {interval} s must be a positive multiple of dt = {dt} s")
+    return n
+
+
+def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = None, dt=None,
+             control_dt=0.01, record_dt=None, y0=None) -> Telemetry:
+    """Simulate ``duration`` seconds from exact rest (or state ``y0``).
+
+    voltage [V] and brake_torque [N*m] may be constants, callables of t (sampled at the start
+    of each control interval) or arrays with one value per control interval of ``control_dt``.
+    Samples are recorded every ``record_dt`` (default: control_dt). Raises PhysicsError if a
+    wheel would lift (N_f or N_b < 0): the model assumes all four wheels on the ground.
+    """
+    params = params or CarParams()
+    dt = DEFAULT_DT if dt is None else float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt = {dt} s: must be > 0")
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration = {duration} s: must be > 0")
+    record_dt = control_dt if record_dt is None else record_dt
+    n_ctrl_steps = _steps(control_dt, dt, "control_dt")
+    rec_every = _steps(record_dt, dt, "record_dt")
+    n_ctrl = max(1, round(duration / control_dt))
+    p, tab = pack(params)
+    Vs = _schedule(voltage, "voltage", n_ctrl, control_dt, 0.0, params.battery.V_batt, "V")
+    Ms = _schedule(brake_torque, "brake_torque", n_ctrl, control_dt, 0.0,
+                   params.brakes.M_brake_max, "N*m")
+    total = n_ctrl * n_ctrl_steps
+    n_rec = 1 + total // rec_every
+    y = np.zeros(N_STATE) if y0 is None else np.array(y0, dtype=float)
+    Y = np.zeros((n_rec, N_STATE))
+    O = np.zeros((n_rec, len(OUTPUT_NAMES)))
+    run_schedule(y, Vs, Ms, p, tab, dt, n_ctrl_steps, rec_every, Y, O)
+    t = np.arange(n_rec) * rec_every * dt
+    tel = Telemetry(t, Y, O, params)
+    for name in ("N_f", "N_b"):
+        arr = getattr(tel, name)
+        if np.any(arr < 0):
+            j = int(np.argmax(arr < 0))
+            raise PhysicsError(f"{name} = {arr[j]:.1f} N at t = {t[j]:.4f} s: a wheel lifts off; "
+                               "the model assumes all four wheels on the ground")
+    if not np.all(np.isfinite(Y)):
+        raise PhysicsError("non-finite state: dt too large for this car? (see the README's "
+                           "convergence study)")
+    return tel
