@@ -20,7 +20,7 @@ VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PY = BIN / "python"
 STAMP = VENV / ".mvm-installed"
-EXTRAS = "train,plot,dev,optimal"
+EXTRAS = "train,plot,render,dev,optimal"
 
 
 def run(*cmd):

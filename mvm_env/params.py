@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -209,8 +210,18 @@ def _validate_unit(name, obj):
         object.__setattr__(obj, f.name, check(path, value, f.metadata))
 
 
+def _validating_init(init, name):
+    # a __post_init__ attached after @dataclass is never called by the generated __init__,
+    # so validation wraps __init__ itself (also covers dataclasses.replace)
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        _validate_unit(name, self)
+    return __init__
+
+
 for _name, _cls in UNITS.items():
-    _cls.__post_init__ = (lambda n: lambda self: _validate_unit(n, self))(_name)
+    _cls.__init__ = _validating_init(_cls.__init__, _name)
 
 _FIELD_UNIT = {f.name: unit for unit, cls in UNITS.items() for f in fields(cls)}
 

@@ -178,19 +178,25 @@ def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = Non
     Ms = _schedule(brake_torque, "brake_torque", n_ctrl, control_dt, 0.0,
                    params.brakes.M_brake_max, "N*m")
     total = n_ctrl * n_ctrl_steps
-    n_rec = 1 + total // rec_every
+    # record at least once per control interval so a wheel lift between coarse samples is
+    # still caught; the rows asked for are a subsample of these (same kernel, same values)
+    fine = math.gcd(rec_every, n_ctrl_steps)
+    n_fine = 1 + total // fine
     y = np.zeros(N_STATE) if y0 is None else np.array(y0, dtype=float)
-    Y = np.zeros((n_rec, N_STATE))
-    O = np.zeros((n_rec, len(OUTPUT_NAMES)))
-    run_schedule(y, Vs, Ms, p, tab, dt, n_ctrl_steps, rec_every, Y, O)
-    t = np.arange(n_rec) * rec_every * dt
-    tel = Telemetry(t, Y, O, params)
-    for name in ("N_f", "N_b"):
-        arr = getattr(tel, name)
+    Y = np.zeros((n_fine, N_STATE))
+    O = np.zeros((n_fine, len(OUTPUT_NAMES)))
+    run_schedule(y, Vs, Ms, p, tab, dt, n_ctrl_steps, fine, Y, O)
+    t_fine = np.arange(n_fine) * fine * dt
+    for name, k in (("N_f", L.O_N_F), ("N_b", L.O_N_B)):
+        arr = O[:, k]
         if np.any(arr < 0):
             j = int(np.argmax(arr < 0))
-            raise PhysicsError(f"{name} = {arr[j]:.1f} N at t = {t[j]:.4f} s: a wheel lifts off; "
-                               "the model assumes all four wheels on the ground")
+            raise PhysicsError(f"{name} = {arr[j]:.1f} N at t = {t_fine[j]:.4f} s: a wheel lifts "
+                               "off; the model assumes all four wheels on the ground")
+    sub = rec_every // fine
+    Y, O = np.ascontiguousarray(Y[::sub]), np.ascontiguousarray(O[::sub])
+    t = np.arange(len(Y)) * rec_every * dt
+    tel = Telemetry(t, Y, O, params)
     if not np.all(np.isfinite(Y)):
         raise PhysicsError("non-finite state: dt too large for this car? (see the README's "
                            "convergence study)")

@@ -21,7 +21,8 @@ from .layout import (
     P_M_BRAKE_MAX, P_M_F, P_R, P_R_BATT, P_R_R, P_R_S, P_R_WIRE, P_ROLL_SCALE, P_V_BATT,
     P_V_EPS, P_V_WIND, P_W, T_MUROLL, V_S, X,
 )
-from .motor import current_rate, dynamic_inductance, electromagnetic_torque, friction_torque
+from .motor import (current_rate, dynamic_inductance, electromagnetic_torque, friction_torque,
+                    mutual_inductance)
 from .powertrain import motor_speed
 from .rear_wheels import rear_wheels
 from .rolling import rolling_torque
@@ -47,7 +48,9 @@ def rhs(y, V, M_brake, p, tab, dy, o):
     mu_b = pacejka(slip_b, p[P_C1], p[P_C2], p[P_C3], p[P_C4])
 
     omega_motor = motor_speed(omega_b, i12)
-    M_em = electromagnetic_torque(I, tab)
+    L_sr = mutual_inductance(I, tab)
+    L_d = dynamic_inductance(I, tab)
+    M_em = electromagnetic_torque(I, L_sr)
     M_res = friction_torque(omega_motor, tab)
     F_air = air_force(v_s, p[P_CAIR], p[P_V_WIND])
 
@@ -65,14 +68,14 @@ def rhs(y, V, M_brake, p, tab, dy, o):
         i12, p[P_ETA], R, g)
 
     R_total = p[P_R_S] + p[P_R_R] + p[P_R_BATT] + p[P_R_WIRE]
-    I_dot = current_rate(V, I, omega_motor, R_total, tab)
+    I_dot = current_rate(V, I, omega_motor, R_total, L_sr, L_d)
 
     # powers [W]; a wheel at rest (or a stage value just below zero) dissipates nothing
     wf = max(omega_f, 0.0)
     wb = max(omega_b, 0.0)
     P_batt = V * I
     P_cu = R_total * I * I
-    P_mag = dynamic_inductance(I, tab) * I * I_dot
+    P_mag = L_d * I * I_dot
     P_res = M_res * i12 * wb
     P_chain = M_load * i12 * wb - M_wheel * wb
     P_slipf = mu_f * F_nf * (omega_f * R - v_s)

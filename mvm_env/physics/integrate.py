@@ -15,21 +15,24 @@ from .layout import (E_STICK, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, P_I12, P_J_
 from .motor import dynamic_inductance
 
 DEFAULT_DT = 1e-4   # [s]; chosen by the convergence study (README, mvm_env.study)
+# smallest normal float64: a speed or current decaying towards rest (v_eps slip, L/R decay)
+# would otherwise sit at a subnormal value forever, which makes every later step ~2x slower
+_TINY = 2.2250738585072014e-308
 
 
 @njit(cache=True)
 def _project(y, p, tab):
     removed = 0.0
-    if y[V_S] < 0.0:
+    if y[V_S] < _TINY:
         removed += 0.5 * (p[P_M0] + p[P_M_F] + p[P_M_B]) * y[V_S] ** 2
         y[V_S] = 0.0
-    if y[OMEGA_F] < 0.0:
+    if y[OMEGA_F] < _TINY:
         removed += 0.5 * p[P_J_F] * y[OMEGA_F] ** 2
         y[OMEGA_F] = 0.0
-    if y[OMEGA_B] < 0.0:
+    if y[OMEGA_B] < _TINY:
         removed += 0.5 * (p[P_J_B] + p[P_J_R] * p[P_I12] ** 2) * y[OMEGA_B] ** 2
         y[OMEGA_B] = 0.0
-    if y[I_M] < 0.0:
+    if y[I_M] < _TINY:
         removed += 0.5 * dynamic_inductance(0.0, tab) * y[I_M] ** 2
         y[I_M] = 0.0
     y[E_STICK] += removed

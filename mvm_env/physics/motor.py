@@ -12,9 +12,15 @@ from .lookup import interp
 
 
 @njit(cache=True, inline="always")
-def electromagnetic_torque(I, tab):
+def mutual_inductance(I, tab):
+    """L_sr(I)."""
+    return interp(tab, T_LSR, I)
+
+
+@njit(cache=True, inline="always")
+def electromagnetic_torque(I, L_sr):
     """L_sr(I) I^2 (the first term of equation X); also the reaction M_motor on the body (IX)."""
-    return interp(tab, T_LSR, I) * I * I
+    return L_sr * I * I
 
 
 @njit(cache=True, inline="always")
@@ -30,14 +36,13 @@ def dynamic_inductance(I, tab):
 
 
 @njit(cache=True, inline="always")
-def current_rate(V, I, omega_motor, R_total, tab):
+def current_rate(V, I, omega_motor, R_total, L_sr, L_d):
     """dI/dt from XII: V - R I - (L_s + L_r) dI/dt - L_sr omega I = 0.
 
-    The chopper cannot reverse the current (a series motor cannot regenerate): at I <= 0 the
+    L_d = L_s + L_r. The chopper cannot reverse the current (a series motor cannot regenerate): at I <= 0 the
     current can only rise.
     """
-    L_sr = interp(tab, T_LSR, I)
-    dI = (V - R_total * I - L_sr * omega_motor * I) / dynamic_inductance(I, tab)
+    dI = (V - R_total * I - L_sr * omega_motor * I) / L_d
     if I <= 0.0 and dI < 0.0:
         dI = 0.0
     return dI

@@ -1,0 +1,514 @@
+"""Side-view rendering of the race car for MVMRaceEnv.
+
+    r = Renderer("rgb_array")          # or "human"
+    frame = r.render(readout)          # (H, W, 3) uint8; None in "human" mode
+    r.close()
+
+``readout`` is a dict with t [s], x [m], v [m/s], I [A], V [V], M_brake [N*m],
+E_batt_Wh [Wh], distance_goal [m] or None, time_limit [s] or None, format (str),
+and optionally omega_b [rad/s] (back wheels), slip_b [-], and V_max [V] /
+M_brake_max [N*m] (gauge full scale, else the constructor's values). Unknown keys
+are ignored.
+
+Frames are drawn with matplotlib's Agg canvas (the ``plot`` extra) on one reused
+figure whose artists are only updated, never re-created. "human" shows the same
+frames in a pygame window (the ``render`` extra) or, without pygame, in a
+matplotlib GUI window. Neither matplotlib nor pygame is imported before a
+Renderer is created.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import os
+import sys
+import time
+import warnings
+
+import numpy as np
+
+RENDER_MODES = ("rgb_array", "human")
+REQUIRED_KEYS = ("t", "x", "v", "I", "V", "M_brake", "E_batt_Wh")
+
+_PLOT_HINT = "rendering needs matplotlib: pip install 'mvm-env[plot]'"
+_RENDER_HINT = ("render_mode='human' needs pygame: pip install 'mvm-env[render]' "
+                "(or matplotlib with a GUI backend such as TkAgg or QtAgg)")
+_NO_DISPLAY = ("render_mode='human' needs a display, but none is available ({why}); "
+               "use render_mode='rgb_array' to get frames as arrays "
+               "(e.g. with gymnasium.wrappers.RecordVideo)")
+# matplotlib GUI backends tried in order when pygame is missing (Agg-based, so the
+# frame looks the same as in rgb_array mode).
+_GUI_BACKENDS = ("qtagg", "gtk4agg", "gtk3agg", "tkagg", "wxagg")
+
+# Car drawing [m], nose at u = 0 (the car's x), driving to +u. Wheelbase
+# l_f + l_b = 1.7 m of the default car; the drawn wheel radius is the default R.
+_R_DRAW = 0.25
+_U_BACK, _U_FRONT = -2.35, -0.65
+_BODY = ((-2.95, 0.30), (-2.98, 0.52), (-2.80, 0.66), (-2.30, 0.74), (-1.85, 0.80),
+         (-1.55, 1.00), (-1.25, 1.08), (-0.95, 1.02), (-0.75, 0.78), (-0.35, 0.60),
+         (-0.08, 0.42), (0.0, 0.30), (-0.10, 0.18), (-2.85, 0.18))
+_CANOPY = ((-1.58, 0.86), (-1.50, 0.99), (-1.25, 1.05), (-0.98, 0.99), (-0.86, 0.84))
+_VIEW_BEHIND = 0.375  # fraction of the track view behind the nose
+
+_SKY, _ROAD, _GRASS = "#dcecf6", "#4a4f55", "#7fb069"
+_BODY_C, _CANOPY_C, _TYRE_C = "#c8102e", "#23384d", "#1b1b1b"
+_TEXT_C, _DIM_C = "#1d2630", "#66717d"
+
+
+def _display_available(environ=None, platform=None):
+    """(ok, why) for opening a window: X11/Wayland on Linux and BSD; always on
+    macOS and Windows; SDL_VIDEODRIVER=dummy/offscreen counts (pygame headless)."""
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if platform.startswith(("win", "cygwin", "darwin")):
+        return True, ""
+    if environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"):
+        return True, ""
+    if environ.get("SDL_VIDEODRIVER", "").lower() in ("dummy", "offscreen"):
+        return True, ""
+    return False, "DISPLAY and WAYLAND_DISPLAY are unset"
+
+
+def _import_matplotlib():
+    try:
+        import matplotlib  # noqa: F401
+        from matplotlib import patches
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.lines import Line2D
+    except ImportError as e:
+        raise ImportError(_PLOT_HINT) from e
+    return Figure, FigureCanvasAgg, patches, Line2D
+
+
+def _num(readout, key, default=None):
+    """Readout value as float (None if absent/None) - names the key on bad types."""
+    val = readout.get(key, default)
+    if val is None:
+        return None
+    try:
+        return float(val)
+    except (TypeError, ValueError):
+        raise ValueError(f"readout[{key!r}] = {val!r}: must be a number") from None
+
+
+def _fmt(val, spec, unit=""):
+    if val is None or not math.isfinite(val):
+        return "n/a"
+    return f"{val:{spec}}{unit}"
+
+
+class Renderer:
+    """Draws readouts of the car as frames; see the module docstring.
+
+    Args:
+        render_mode: "rgb_array" (frames as arrays) or "human" (a window).
+        width, height: frame size in pixels (default 600 x 300).
+        view_width: length of track shown [m].
+        V_max, M_brake_max: gauge full scales [V], [N*m] (default: the default
+            car's V_batt and M_brake_max); a readout's V_max / M_brake_max wins.
+        R: wheel radius [m] used to turn the wheels from x (default car's R).
+        realtime: "human" only - play at this multiple of simulated time
+            (frames wait for wall-clock time); None shows frames as fast as
+            they come.
+    """
+
+    def __init__(self, render_mode="rgb_array", *, width=600, height=300, view_width=12.0,
+                 V_max=None, M_brake_max=None, R=None, realtime=1.0):
+        if render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode = {render_mode!r}: allowed are {RENDER_MODES}")
+        for name, val, lo in (("width", width, 200), ("height", height, 120)):
+            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
+                raise ValueError(f"{name} = {val!r}: must be an integer >= {lo} px")
+        for name, val in (("view_width", view_width), ("V_max", V_max),
+                          ("M_brake_max", M_brake_max), ("R", R), ("realtime", realtime)):
+            if val is not None and not (isinstance(val, (int, float)) and math.isfinite(val)
+                                        and val > 0):
+                raise ValueError(f"{name} = {val!r}: must be a finite number > 0")
+        if V_max is None or M_brake_max is None or R is None:
+            from .params import CarParams
+            car = CarParams()
+            V_max = car.battery.V_batt if V_max is None else V_max
+            M_brake_max = car.brakes.M_brake_max if M_brake_max is None else M_brake_max
+            R = car.tyre.R if R is None else R
+        self.render_mode = render_mode
+        self.width, self.height = int(width), int(height)
+        self.view_width = float(view_width)
+        self.V_max, self.M_brake_max, self.R = float(V_max), float(M_brake_max), float(R)
+        self.realtime = realtime
+        self._closed = False
+        self._window = None   # "human": ("pygame", screen) / ("mpl", (manager, image))
+        self._wall_prev = None       # "human" pacing: (wall time, sim time) last shown
+        self._phi_b = 0.0            # back-wheel angle integrated from omega_b [rad]
+        self._t_prev = None
+
+        mpl = _import_matplotlib()
+        if render_mode == "human":
+            ok, why = _display_available()
+            if not ok:
+                raise RuntimeError(_NO_DISPLAY.format(why=why))
+            self._backend = self._pick_human_backend()
+        self._build(*mpl)
+
+    # ------------------------------------------------------------------ drawing
+    def _build(self, Figure, FigureCanvasAgg, patches, Line2D):
+        W, H, dpi = self.width, self.height, 100.0
+        self._fig = fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi, facecolor="white")
+        self._canvas = FigureCanvasAgg(fig)
+        # Blitting: everything that changes is "animated" and drawn over a cached
+        # background in this order (a full canvas.draw() costs ~2x more).
+        self._dynamic = []
+        dyn = self._dyn
+        s = min(W / 600.0, H / 300.0)   # font scale
+        txt = {"color": _TEXT_C, "transform": fig.transFigure, "va": "center"}
+
+        # header: format | time | distance, then a progress bar
+        self._t_format = dyn(fig.text(0.015, 0.955, "", ha="left", fontsize=10 * s,
+                                      fontweight="bold", **txt))
+        self._t_time = dyn(fig.text(0.50, 0.955, "", ha="center", fontsize=10 * s, **txt))
+        self._t_dist = dyn(fig.text(0.985, 0.955, "", ha="right", fontsize=10 * s, **txt))
+        pax = fig.add_axes((0.015, 0.895, 0.97, 0.014))
+        pax.set_axis_off()
+        pax.set_xlim(0, 1)
+        pax.set_ylim(0, 1)
+        self._prog_bg = dyn(pax.add_patch(patches.Rectangle((0, 0), 1, 1, color="#e3e7eb", lw=0)))
+        self._prog = dyn(pax.add_patch(patches.Rectangle((0, 0), 0, 1, color="#3a7bd5", lw=0)))
+
+        # track: world u = x_world - x, so the car stays put and the world scrolls
+        ax = self._track = fig.add_axes((0.0, 0.38, 1.0, 0.48))
+        ax.set_axis_off()
+        u0 = -_VIEW_BEHIND * self.view_width
+        ax.set_xlim(u0, u0 + self.view_width)
+        ppm = W / self.view_width                       # px per m
+        y_top = 0.48 * H / ppm - 0.6
+        ax.set_ylim(-0.6, y_top)
+        ax.add_patch(patches.Rectangle((u0, 0), self.view_width, y_top, color=_SKY, lw=0))
+        ax.add_patch(patches.Rectangle((u0, -0.08), self.view_width, 0.08, color=_GRASS, lw=0))
+        ax.add_patch(patches.Rectangle((u0, -0.6), self.view_width, 0.52, color=_ROAD, lw=0))
+        self._u0 = u0
+        # distant hills scroll at a third of the speed: a cue of depth and motion
+        self._hill_u = np.linspace(u0, u0 + self.view_width, 121)
+        self._hills = dyn(ax.add_patch(patches.Polygon(np.zeros((123, 2)), closed=True,
+                                                       fc="#c3dbc9", ec="none", zorder=1)))
+        lw = max(1.0, s)
+        self._minor = dyn(ax.add_line(Line2D([], [], color="#c9ced4", lw=lw)))
+        self._major = dyn(ax.add_line(Line2D([], [], color="#f4f4f4", lw=2 * lw)))
+        n_lab = int(self.view_width // 10) + 2
+        self._labels = [dyn(ax.text(0, -0.42, "", ha="right", va="center", color="white",
+                                    fontsize=8 * s, visible=False)) for _ in range(n_lab)]
+        # finish: checkered band on the road and a banner
+        checker = np.indices((6, 2)).sum(0) % 2
+        self._finish = dyn(ax.imshow(checker, cmap="gray", vmin=0, vmax=1,
+                                     extent=(0, 0.3, -0.6, 0), interpolation="nearest",
+                                     zorder=3, visible=False))
+        self._finish_pole = dyn(ax.add_line(Line2D([], [], color="#222", lw=1.5 * lw,
+                                                   zorder=3)))
+        banner = {"boxstyle": "square,pad=0.25", "fc": "#222", "ec": "none"}
+        self._finish_txt = dyn(ax.text(0, y_top - 0.25, "FINISH", ha="center", va="center",
+                                       fontsize=8 * s, fontweight="bold", color="white",
+                                       zorder=4, bbox=banner, visible=False))
+        # car: static, but drawn each frame so that it covers the finish pole
+        # when passing it; then the turning spokes
+        dyn(ax.add_patch(patches.Polygon(_BODY, closed=True, fc=_BODY_C, ec="#7a0a1c",
+                                         lw=lw, zorder=5)))
+        dyn(ax.add_patch(patches.Polygon(_CANOPY, closed=True, fc=_CANOPY_C, ec="none",
+                                         zorder=6)))
+        for uc in (_U_BACK, _U_FRONT):
+            dyn(ax.add_patch(patches.Circle((uc, _R_DRAW), _R_DRAW, fc=_TYRE_C, ec="none",
+                                            zorder=7)))
+            dyn(ax.add_patch(patches.Circle((uc, _R_DRAW), 0.72 * _R_DRAW, fc="#9aa3ad",
+                                            ec="none", zorder=7)))
+        self._spokes = [dyn(ax.add_line(Line2D([], [], color="#2b2f33", lw=1.6 * lw,
+                                               solid_capstyle="round", zorder=8)))
+                        for _ in range(2)]
+
+        # read-outs
+        big = {"transform": fig.transFigure, "va": "baseline", "color": _TEXT_C}
+        self._t_speed = dyn(fig.text(0.175, 0.15, "", ha="right", fontsize=24 * s,
+                                     fontweight="bold", **big))
+        fig.text(0.185, 0.15, "km/h", ha="left", fontsize=10 * s, **big | {"color": _DIM_C})
+        fig.text(0.015, 0.29, "speed", ha="left", fontsize=8 * s, **big | {"color": _DIM_C})
+        rows = (0.27, 0.16, 0.05)
+        self._vals = {}
+        for (key, label), y in zip((("I", "current"), ("E", "energy"), ("slip", "slip")), rows):
+            fig.text(0.29, y, label, ha="left", fontsize=8 * s, color=_DIM_C,
+                     transform=fig.transFigure, va="baseline")
+            self._vals[key] = dyn(fig.text(0.56, y, "", ha="right", fontsize=11 * s,
+                                           fontweight="bold", **big))
+        # bar gauges for V and brake
+        self._gauges = {}
+        gx, gw = 0.61, 0.37
+        for key, label, color, y in (("V", "voltage", "#2e9c5a", 0.25),
+                                     ("M", "brake", "#d1495b", 0.08)):
+            fig.text(gx, y + 0.045, label, ha="left", fontsize=8 * s, color=_DIM_C,
+                     transform=fig.transFigure, va="baseline")
+            val = dyn(fig.text(gx + gw, y + 0.045, "", ha="right", fontsize=11 * s,
+                               fontweight="bold", **big))
+            gax = fig.add_axes((gx, y, gw, 0.03))
+            gax.set_axis_off()
+            gax.set_xlim(0, 1)
+            gax.set_ylim(0, 1)
+            gax.add_patch(patches.Rectangle((0, 0), 1, 1, color="#e3e7eb", lw=0))
+            bar = dyn(gax.add_patch(patches.Rectangle((0, 0), 0, 1, color=color, lw=0)))
+            self._gauges[key] = (val, bar)
+
+        fig.add_artist(Line2D([0.275, 0.275], [0.03, 0.33], color="#e3e7eb", lw=lw,
+                              transform=fig.transFigure))
+        fig.add_artist(Line2D([0.595, 0.595], [0.03, 0.33], color="#e3e7eb", lw=lw,
+                              transform=fig.transFigure))
+        self._canvas.draw()     # static parts only: animated artists are skipped
+        self._bg = self._canvas.copy_from_bbox(fig.bbox)
+
+    def _dyn(self, artist):
+        artist.set_animated(True)
+        self._dynamic.append(artist)
+        return artist
+
+    def _update(self, readout):
+        if not isinstance(readout, dict):
+            raise TypeError(f"readout = {readout!r}: must be a dict with keys {REQUIRED_KEYS}")
+        missing = [k for k in REQUIRED_KEYS if k not in readout]
+        if missing:
+            raise ValueError(f"readout is missing {missing}; required keys: {REQUIRED_KEYS}")
+        t, x = _num(readout, "t"), _num(readout, "x")
+        for key, val in (("t", t), ("x", x)):
+            if val is None or not math.isfinite(val):
+                raise ValueError(f"readout[{key!r}] = {val!r}: must be a finite number")
+        v, I, V = _num(readout, "v"), _num(readout, "I"), _num(readout, "V")
+        M, E = _num(readout, "M_brake"), _num(readout, "E_batt_Wh")
+        goal, t_lim = _num(readout, "distance_goal"), _num(readout, "time_limit")
+        # inf / nan / <= 0 mean "no goal" / "no limit", like None
+        goal = goal if goal is not None and math.isfinite(goal) and goal > 0 else None
+        t_lim = t_lim if t_lim is not None and math.isfinite(t_lim) and t_lim > 0 else None
+        omega_b, slip_b = _num(readout, "omega_b"), _num(readout, "slip_b")
+        V_max = _num(readout, "V_max") or self.V_max
+        M_max = _num(readout, "M_brake_max") or self.M_brake_max
+
+        # header
+        self._t_format.set_text(str(readout.get("format") or ""))
+        self._t_time.set_text(f"t  {t:.2f} s" + (f" / {t_lim:g} s" if t_lim else ""))
+        self._t_dist.set_text(f"x  {x:.1f} m" + (f" / {goal:g} m" if goal else ""))
+        frac = x / goal if goal else (t / t_lim if t_lim else None)
+        self._prog.set_visible(frac is not None)
+        self._prog_bg.set_visible(frac is not None)
+        if frac is not None:
+            self._prog.set_width(min(max(frac, 0.0), 1.0))
+
+        # world scrolls under the car
+        lo, hi = x + self._u0, x + self._u0 + self.view_width
+        m = np.arange(math.floor(lo), math.ceil(hi) + 1, dtype=float)
+        self._minor.set_data(_segments(m - x, 0.0, -0.12))
+        maj = np.arange(math.ceil(lo / 10) * 10, hi + 10, 10.0)
+        self._major.set_data(_segments(maj - x, 0.0, -0.28))
+        for i, lab in enumerate(self._labels):
+            if i < len(maj):
+                lab.set_position((maj[i] - x - 0.12, -0.42))
+                lab.set_text(f"{maj[i]:.0f} m")
+            lab.set_visible(i < len(maj))
+        show_fin = goal is not None and lo - 1 < goal < hi + 1
+        for art in (self._finish, self._finish_pole, self._finish_txt):
+            art.set_visible(show_fin)
+        if show_fin:
+            uf = goal - x
+            self._finish.set_extent((uf, uf + 0.3, -0.6, 0))
+            top = self._track.get_ylim()[1]
+            self._finish_pole.set_data([uf, uf], [0, top - 0.25])
+            self._finish_txt.set_x(uf)
+
+        w = self._hill_u + x / 3.0
+        h = 0.32 + 0.14 * np.sin(w / 2.3) + 0.08 * np.sin(w / 0.9 + 1.0)
+        self._hills.set_xy(np.vstack([np.column_stack([self._hill_u, h]),
+                                      [[self._hill_u[-1], 0.0], [self._hill_u[0], 0.0]]]))
+
+        # wheels: front rolls with x; back turns with omega_b when given (shows spin)
+        if omega_b is None or self._t_prev is None or not t > self._t_prev:
+            self._phi_b = x / self.R
+        elif math.isfinite(omega_b):
+            self._phi_b += omega_b * (t - self._t_prev)
+        self._t_prev = t
+        for line, uc, phi in ((self._spokes[0], _U_BACK, self._phi_b),
+                              (self._spokes[1], _U_FRONT, x / self.R)):
+            a = -phi + np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])  # clockwise going +x
+            r = 0.7 * _R_DRAW
+            us = np.column_stack([uc + 0 * a, uc + r * np.cos(a), np.full(3, np.nan)]).ravel()
+            ys = np.column_stack([_R_DRAW + 0 * a, _R_DRAW + r * np.sin(a),
+                                  np.full(3, np.nan)]).ravel()
+            line.set_data(us, ys)
+
+        # read-outs
+        self._t_speed.set_text(_fmt(None if v is None else 3.6 * v, ".1f"))
+        self._vals["I"].set_text(_fmt(I, ".1f", " A"))
+        self._vals["E"].set_text(_fmt(E, ".2f", " Wh"))
+        self._vals["slip"].set_text(_fmt(None if slip_b is None else 100 * slip_b, ".1f", " %"))
+        for key, val, full, spec, unit in (("V", V, V_max, ".1f", " V"),
+                                           ("M", M, M_max, ".0f", " N·m")):
+            text, bar = self._gauges[key]
+            text.set_text(_fmt(val, spec, unit))
+            f = val / full if val is not None and math.isfinite(val) else 0.0
+            bar.set_width(min(max(f, 0.0), 1.0))
+
+    def _frame(self):
+        self._canvas.restore_region(self._bg)
+        renderer = self._canvas.get_renderer()
+        for artist in self._dynamic:
+            artist.draw(renderer)        # draws nothing when invisible
+        buf = np.asarray(self._canvas.buffer_rgba())
+        if buf.shape[:2] != (self.height, self.width):   # float rounding of figsize
+            raise RuntimeError(f"canvas is {buf.shape[1]}x{buf.shape[0]} px, "
+                               f"expected {self.width}x{self.height}")
+        return np.array(buf[..., :3])   # copy: the buffer is reused by the next draw
+
+    def render(self, readout):
+        """Draw ``readout``; an (H, W, 3) uint8 array ("rgb_array") or None ("human")."""
+        if self._closed:
+            raise RuntimeError("Renderer.render() after close(); create a new Renderer")
+        self._update(readout)
+        if self.render_mode == "rgb_array":
+            return self._frame()
+        self._show(readout)
+        return None
+
+    # ------------------------------------------------------------------ human
+    def _pick_human_backend(self):
+        try:
+            os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+            importlib.import_module("pygame")
+            return "pygame"
+        except ImportError:
+            pass
+        import matplotlib
+        from matplotlib.backends import BackendFilter, backend_registry
+        interactive = set(backend_registry.list_builtin(BackendFilter.INTERACTIVE))
+        current = matplotlib.get_backend().lower()
+        names = ((current,) if current in _GUI_BACKENDS else ()) + _GUI_BACKENDS
+        for name in names:
+            if name not in interactive:
+                continue
+            try:
+                importlib.import_module(f"matplotlib.backends.backend_{name}")
+                return name
+            except Exception:   # noqa: BLE001, S112 - missing toolkit: try the next one
+                continue
+        raise ImportError(_RENDER_HINT)
+
+    def _open_window(self):
+        caption = "mvm-env"
+        try:
+            if self._backend == "pygame":
+                import pygame
+                pygame.display.init()
+                screen = pygame.display.set_mode((self.width, self.height))
+                pygame.display.set_caption(caption)
+                self._window = ("pygame", screen)
+            else:
+                # A second, GUI figure shows the Agg frames as an image, so the
+                # window looks like rgb_array and pyplot's global state is untouched.
+                import matplotlib
+                from matplotlib.figure import Figure
+                mod = importlib.import_module(f"matplotlib.backends.backend_{self._backend}")
+                fig = Figure(figsize=(self.width / 100, self.height / 100), dpi=100)
+                ax = fig.add_axes((0, 0, 1, 1))
+                ax.set_axis_off()
+                image = ax.imshow(np.zeros((self.height, self.width, 3), np.uint8),
+                                  interpolation="nearest")
+                with matplotlib.rc_context({"toolbar": "None"}):
+                    manager = mod.FigureCanvas.new_manager(fig, 1)
+                manager.set_window_title(caption)
+                fig.canvas.mpl_connect("close_event", self._on_mpl_close)
+                manager.show()
+                self._window = ("mpl", (manager, image))
+        except Exception as e:
+            raise RuntimeError(_NO_DISPLAY.format(why=f"{self._backend}: {e}")) from e
+
+    def _show(self, readout):
+        if self._window is None:
+            self._open_window()
+        kind, win = self._window
+        if win is None:                     # the user closed the window: stay quiet
+            return
+        if kind == "pygame":
+            import pygame
+            for event in pygame.event.get():
+                if event.type == pygame.QUIT:
+                    pygame.display.quit()
+                    self._window = (kind, None)
+                    warnings.warn("render window closed; further frames are not shown",
+                                  stacklevel=3)
+                    return
+            frame = self._frame()
+            pygame.surfarray.blit_array(win, frame.swapaxes(0, 1))
+            pygame.display.flip()
+        else:
+            manager, image = win
+            image.set_data(self._frame())
+            manager.canvas.draw()
+            manager.canvas.flush_events()
+        self._pace(float(readout["t"]))
+
+    def _on_mpl_close(self, _event):
+        if self._window is not None and self._window[1] is not None:
+            self._window = ("mpl", None)
+            warnings.warn("render window closed; further frames are not shown", stacklevel=2)
+
+    def _pace(self, t):
+        """Wait so that shown time runs at ``realtime`` x simulated time."""
+        now = time.perf_counter()
+        if self.realtime and self._wall_prev is not None and t > self._wall_prev[1]:
+            wait = (t - self._wall_prev[1]) / self.realtime - (now - self._wall_prev[0])
+            if wait > 0:
+                time.sleep(min(wait, 1.0))
+                now = time.perf_counter()
+        self._wall_prev = (now, t)
+
+    def close(self):
+        """Close the window (if any) and release the figure; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._window is not None:
+            kind, win = self._window
+            if kind == "pygame" and win is not None:
+                import pygame
+                pygame.display.quit()
+            elif kind == "mpl" and win is not None:
+                self._window = None          # no close warning from our own destroy
+                try:
+                    win[0].destroy()
+                except Exception:   # noqa: BLE001, S110 - already gone with its toolkit
+                    pass
+            self._window = None
+        self._fig = self._canvas = None
+
+
+def _segments(u, y0, y1):
+    """Vertical segments at u from y0 to y1 as one NaN-separated polyline."""
+    n = len(u)
+    us = np.column_stack([u, u, np.full(n, np.nan)]).ravel()
+    ys = np.tile([y0, y1, np.nan], n)
+    return us, ys
+
+
+def _example_readout(t_show=9.9):
+    """Readout of the default car in a 100 m sprint at full voltage, at t_show [s]."""
+    from .simulate import simulate
+    tel = simulate(t_show, 50.9, record_dt=0.01)
+    return {"t": tel.t[-1], "x": tel.x[-1], "v": tel.v[-1], "I": tel.I[-1], "V": tel.V[-1],
+            "M_brake": 0.0, "E_batt_Wh": tel.E_batt[-1] / 3600.0, "distance_goal": 100.0,
+            "time_limit": None, "format": "Sprint", "omega_b": tel.omega_b[-1],
+            "slip_b": tel.slip_b[-1]}
+
+
+def save_example(path="render_example.png", **renderer_kw):
+    """Write one rgb_array frame of the default car's 100 m sprint (near the line) to path."""
+    from matplotlib.image import imsave
+    r = Renderer("rgb_array", **renderer_kw)
+    try:
+        imsave(path, r.render(_example_readout()))
+    finally:
+        r.close()
+    return path
+
+
+if __name__ == "__main__":   # python -m mvm_env.render [out.png]
+    print("wrote", save_example(*sys.argv[1:2]))

@@ -1,0 +1,234 @@
+"""Rendering: rgb_array frames, the human window and its errors, RecordVideo."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from mvm_env.render import Renderer, _display_available
+
+H, W = 300, 600
+TRACK_ROWS = slice(int(0.15 * H), int(0.61 * H))   # the track strip, inside its axes
+
+
+def readout(**kw):
+    r = {"t": 7.4, "x": 96.2, "v": 13.1, "I": 102.3, "V": 50.9, "M_brake": 0.0, "E_batt_Wh": 4.21,
+         "distance_goal": 100.0, "time_limit": None, "format": "Sprint"}
+    r.update(kw)
+    return r
+
+
+@pytest.fixture
+def rend():
+    r = Renderer("rgb_array")
+    yield r
+    r.close()
+
+
+def run_py(code, env=None):
+    env = {k: v for k, v in (env or os.environ).items() if k != "MPLBACKEND"}
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env,
+                          capture_output=True, text=True, timeout=60, check=False)
+
+
+BLOCK = """
+import sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"{name} blocked by the test")
+sys.meta_path.insert(0, Block())
+"""
+
+
+def test_rgb_array_frame_shape_and_dtype(rend):
+    frame = rend.render(readout())
+    assert frame.shape == (H, W, 3) and frame.dtype == np.uint8
+    assert frame.std() > 10                       # a picture, not a blank canvas
+    odd = Renderer("rgb_array", width=641, height=257)
+    assert odd.render(readout()).shape == (257, 641, 3)
+    odd.close()
+
+
+def test_frames_follow_the_readout_and_repeat_exactly(rend):
+    a = rend.render(readout())
+    faster = rend.render(readout(v=20.0))
+    further = rend.render(readout(x=103.7))
+    again = rend.render(readout())
+    assert not np.array_equal(a, faster)
+    assert not np.array_equal(a[TRACK_ROWS], further[TRACK_ROWS])   # the world scrolled
+    np.testing.assert_array_equal(a, again)     # cached background leaves no trails
+    assert again is not a                        # each frame is its own array
+
+
+def test_no_goal_no_time_limit_and_missing_optionals(rend):
+    r = readout(distance_goal=None, time_limit=None, format="")
+    del r["format"]
+    frame = rend.render(r)
+    assert frame.shape == (H, W, 3)
+    # with no goal no finish is drawn: same track as a goal far off screen
+    far = rend.render(readout(distance_goal=5000.0))
+    near = rend.render(readout(distance_goal=98.0))
+    none = rend.render(readout(distance_goal=None))
+    np.testing.assert_array_equal(far[TRACK_ROWS], none[TRACK_ROWS])
+    inf = rend.render(readout(distance_goal=float("inf"), time_limit=float("inf")))
+    np.testing.assert_array_equal(inf, rend.render(readout(distance_goal=None)))
+    assert not np.array_equal(near[TRACK_ROWS], none[TRACK_ROWS])
+    # unknown keys are ignored; NaN in a read-out is shown, not fatal
+    rend.render(readout(something_else=[1, 2], I=float("nan"), slip_b=0.05, omega_b=40.0))
+
+
+def test_back_wheel_turns_with_omega_b(rend):
+    start = readout(t=1.0, x=5.0, omega_b=0.0)
+    rend.render(start)
+    still = rend.render(readout(t=1.1, x=5.0, omega_b=0.0))
+    rend.render(start)                           # same start again
+    spun = rend.render(readout(t=1.1, x=5.0, omega_b=8.0))   # wheelspin on the spot
+    assert not np.array_equal(still, spun)
+
+
+def test_gauges_scale_with_v_max(rend):
+    full = rend.render(readout(V=50.9))
+    half = rend.render(readout(V=50.9, V_max=101.8))
+    assert not np.array_equal(full[H // 2:], half[H // 2:])
+    over = rend.render(readout(V=500.0, M_brake=-3.0))   # clipped bars, no error
+    assert over.shape == (H, W, 3)
+
+
+def test_bad_input_names_field_value_and_allowed():
+    with pytest.raises(ValueError, match=r"render_mode = 'rgb'.*rgb_array"):
+        Renderer("rgb")
+    with pytest.raises(ValueError, match=r"width = 50.*>= 200"):
+        Renderer("rgb_array", width=50)
+    with pytest.raises(ValueError, match=r"V_max = -1"):
+        Renderer("rgb_array", V_max=-1)
+    r = Renderer("rgb_array")
+    bad = readout()
+    del bad["E_batt_Wh"]
+    with pytest.raises(ValueError, match="E_batt_Wh"):
+        r.render(bad)
+    with pytest.raises(ValueError, match=r"readout\['x'\] = nan"):
+        r.render(readout(x=float("nan")))
+    with pytest.raises(ValueError, match=r"readout\['v'\] = 'fast'"):
+        r.render(readout(v="fast"))
+    r.close()
+    r.close()                                    # idempotent
+    with pytest.raises(RuntimeError, match="after close"):
+        r.render(readout())
+
+
+def test_missing_matplotlib_names_the_plot_extra():
+    res = run_py(BLOCK.replace("BLOCKED", "{'matplotlib'}") + """
+import mvm_env.render                           # lazy: importing must work
+assert "pygame" not in sys.modules and "matplotlib" not in sys.modules
+try:
+    mvm_env.render.Renderer("rgb_array")
+except ImportError as e:
+    print("ERR", e)
+""")
+    assert res.returncode == 0, res.stderr
+    assert "ERR rendering needs matplotlib: pip install 'mvm-env[plot]'" in res.stdout
+
+
+def test_human_without_display_raises_clear_error():
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")}
+    res = run_py("""
+from mvm_env.render import Renderer
+try:
+    Renderer("human")
+except RuntimeError as e:
+    print("ERR", e)
+""", env=env)
+    assert res.returncode == 0, res.stderr
+    assert "needs a display" in res.stdout and "render_mode='rgb_array'" in res.stdout
+
+
+def test_display_detection_per_platform():
+    assert _display_available({}, "linux") == (False, "DISPLAY and WAYLAND_DISPLAY are unset")
+    assert _display_available({"DISPLAY": ":0"}, "linux")[0]
+    assert _display_available({"WAYLAND_DISPLAY": "wayland-0"}, "linux")[0]
+    assert _display_available({"SDL_VIDEODRIVER": "dummy"}, "linux")[0]
+    assert _display_available({}, "darwin")[0] and _display_available({}, "win32")[0]
+
+
+def test_human_without_pygame_or_gui_toolkit_names_the_render_extra():
+    blocked = "{'pygame', 'tkinter', '_tkinter', 'PyQt5', 'PyQt6', 'PySide2', 'PySide6', " \
+              "'gi', 'wx'}"
+    env = dict(os.environ, DISPLAY=":99")
+    res = run_py(BLOCK.replace("BLOCKED", blocked) + """
+from mvm_env.render import Renderer
+try:
+    Renderer("human")
+except ImportError as e:
+    print("ERR", e)
+""", env=env)
+    assert res.returncode == 0, res.stderr
+    assert "pip install 'mvm-env[render]'" in res.stdout
+
+
+def test_human_pygame_window_shows_the_frame(monkeypatch):
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    import pygame  # the 'render' extra; part of the dev install
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")   # a headless pygame display
+    monkeypatch.delenv("DISPLAY", raising=False)
+    expected = Renderer("rgb_array").render(readout(x=42.0))
+    r = Renderer("human", realtime=None)
+    assert r.render(readout(x=20.0)) is None
+    assert r.render(readout(x=42.0)) is None
+    shown = pygame.surfarray.array3d(pygame.display.get_surface()).swapaxes(0, 1)
+    np.testing.assert_array_equal(shown, expected)
+    r.close()
+    assert not pygame.display.get_init()
+
+
+class StubEnv(gym.Env):
+    """Constant-acceleration car drawn by Renderer (env.py may not exist yet)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # noqa: RUF012 - gym API
+
+    def __init__(self):
+        self.render_mode = "rgb_array"
+        self.observation_space = gym.spaces.Box(0, np.inf, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+        self._r = Renderer("rgb_array")
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = self.x = self.v = 0.0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.t += 0.1
+        self.v += 0.3
+        self.x += 0.1 * self.v
+        done = self.x >= 5.0
+        return np.array([self.x, self.v], np.float32), 0.0, done, False, {}
+
+    def render(self):
+        return self._r.render(readout(t=self.t, x=self.x, v=self.v, E_batt_Wh=0.1 * self.t,
+                                      distance_goal=5.0, format="Stub"))
+
+    def close(self):
+        self._r.close()
+
+
+def test_record_video_writes_our_frames(tmp_path):
+    import imageio.v3 as iio  # comes with moviepy, which RecordVideo needs
+    env = gym.wrappers.RecordVideo(StubEnv(), str(tmp_path / "videos"),
+                                   episode_trigger=lambda e: True)
+    env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        _, _, done, _, _ = env.step(env.action_space.sample())
+        steps += 1
+    env.close()
+    videos = sorted((tmp_path / "videos").glob("*.mp4"))
+    assert len(videos) == 1
+    frames = iio.imread(videos[0])
+    assert frames.shape == (steps + 1, H, W, 3)     # the reset frame + one per step
+    assert not np.array_equal(frames[0], frames[-1])
