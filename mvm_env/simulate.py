@@ -201,3 +201,38 @@ def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = Non
         raise PhysicsError("non-finite state: dt too large for this car? (see the README's "
                            "convergence study)")
     return tel
+
+
+def main(argv=None):
+    """``python -m mvm_env.simulate``: one constant-input run, its sanity figures and audit."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m mvm_env.simulate", description=main.__doc__)
+    ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
+    ap.add_argument("--voltage", type=float, default=None, help="supply voltage [V] (V_batt)")
+    ap.add_argument("--brake", type=float, default=0.0, help="braking torque [N*m]")
+    ap.add_argument("--car", default=None, help="car parameter file (TOML)")
+    ap.add_argument("--i12", type=float, default=None, help="override the gear ratio")
+    ap.add_argument("--csv", default=None, help="write the telemetry to this CSV file")
+    args = ap.parse_args(argv)
+    params = CarParams.from_toml(args.car) if args.car else CarParams()
+    if args.i12 is not None:
+        params = params.replace(i12=args.i12)
+    V = params.battery.V_batt if args.voltage is None else args.voltage
+    tel = simulate(args.duration, V, args.brake, params=params)
+    print(f"{args.duration:g} s at V = {V:g} V, brake {args.brake:g} N*m, "
+          f"i12 = {params.powertrain.i12:g}:")
+    for d in (50.0, 100.0, 200.0):
+        print(f"  t({d:g} m) = {tel.time_to(d):.2f} s")
+    print(f"  x = {tel.x[-1]:.1f} m, v_max = {3.6 * tel.v.max():.1f} km/h, "
+          f"E_batt = {tel.E_batt[-1] / 3600:.2f} Wh")
+    audit = tel.energy_audit()
+    print("\nEnergy audit\n" + audit.table())
+    print(f"residual / E_batt = {audit.residual_rel:.2e}")
+    if args.csv:
+        tel.to_csv(args.csv)
+        print(f"telemetry written to {args.csv}")
+
+
+if __name__ == "__main__":
+    main()

@@ -12,6 +12,30 @@ road forces on the front/back wheels [N]; T_f, T_b, N_f, N_b tangential and norm
 axle masses [kg] and inertias [kg*m^2]; J_r rotor inertia; l_f, l_b, w CoG position [m].
 """
 
+import hashlib as _hashlib
+from pathlib import Path as _Path
+
+
+def _drop_stale_numba_cache():
+    """numba's on-disk cache is keyed on each kernel's own file only, but the kernels inline
+    functions from the other modules here: after an edit of any of them, drop the whole cache."""
+    here = _Path(__file__).parent
+    digest = _hashlib.sha256(b"".join(f.read_bytes() for f in sorted(here.glob("*.py")))).hexdigest()
+    cache = here / "__pycache__"
+    stamp = cache / "mvm_sources.sha256"
+    try:
+        if stamp.exists() and stamp.read_text() == digest:
+            return
+        for f in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
+            f.unlink()
+        cache.mkdir(exist_ok=True)
+        stamp.write_text(digest)
+    except OSError:
+        pass    # read-only install: its sources do not change either
+
+
+_drop_stale_numba_cache()
+
 from .integrate import (DEFAULT_DT, evaluate, rk4_advance, rk4_advance_batch,
                         rk4_advance_batch_parallel, rk4_step, run_schedule)
 from .layout import N_OUT, N_PARAM, N_STATE, OUTPUT_NAMES, STATE_NAMES, pack

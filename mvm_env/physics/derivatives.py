@@ -17,16 +17,15 @@ from .layout import (
     O_M_WHEEL, O_MU_B, O_MU_F, O_N_B, O_N_F, O_OMEGA_MOT, O_P_AIR, O_P_BATT, O_P_BRAKEB,
     O_P_BRAKEF, O_P_CHAIN, O_P_CU, O_P_MAG, O_P_RES, O_P_ROLLB, O_P_ROLLF, O_P_SLIPB,
     O_P_SLIPF, O_SLIP_B, O_SLIP_F, O_T_B, O_T_F, O_V, OMEGA_B, OMEGA_F, P_BALANCE, P_C1, P_C2,
-    P_C3, P_C4, P_CAIR, P_ETA, P_G, P_I12, P_J_B, P_J_F, P_J_R, P_L_B, P_L_F, P_M0, P_M_B,
+    P_C3, P_C4, P_CAIR, P_EXACT_TYRE, P_ETA, P_G, P_I12, P_J_B, P_J_F, P_J_R, P_L_B, P_L_F, P_M0, P_M_B,
     P_M_BRAKE_MAX, P_M_F, P_R, P_R_BATT, P_R_R, P_R_S, P_R_WIRE, P_ROLL_SCALE, P_V_BATT,
     P_V_EPS, P_V_WIND, P_W, T_MUROLL, V_S, X,
 )
-from .motor import (current_rate, dynamic_inductance, electromagnetic_torque, friction_torque,
-                    mutual_inductance)
+from .motor import current_rate, electromagnetic_torque, friction_torque, inductances
 from .powertrain import motor_speed
 from .rear_wheels import rear_wheels
 from .rolling import rolling_torque
-from .tyre import pacejka, slip
+from .tyre import friction_coefficient, slip
 
 
 @njit(cache=True)
@@ -35,6 +34,17 @@ def rhs(y, V, M_brake, p, tab, dy, o):
 
     Writes the derivative into dy and every intermediate quantity into o (layout.OUTPUT_NAMES).
     """
+    _rhs(y, V, M_brake, p, tab, dy, o, True)
+
+
+@njit(cache=True)
+def rhs_state(y, V, M_brake, p, tab, dy):
+    """As rhs, without the outputs (the integrator's hot path; same arithmetic)."""
+    _rhs(y, V, M_brake, p, tab, dy, dy, False)
+
+
+@njit(cache=True, inline="always")
+def _rhs(y, V, M_brake, p, tab, dy, o, write_o):
     v_s, omega_f, omega_b, I = y[V_S], y[OMEGA_F], y[OMEGA_B], y[I_M]
     R, g, i12 = p[P_R], p[P_G], p[P_I12]
     V = min(max(V, 0.0), p[P_V_BATT])
@@ -44,12 +54,12 @@ def rhs(y, V, M_brake, p, tab, dy, o):
 
     slip_f = slip(omega_f, v_s, R, p[P_V_EPS])
     slip_b = slip(omega_b, v_s, R, p[P_V_EPS])
-    mu_f = pacejka(slip_f, p[P_C1], p[P_C2], p[P_C3], p[P_C4])
-    mu_b = pacejka(slip_b, p[P_C1], p[P_C2], p[P_C3], p[P_C4])
+    exact = p[P_EXACT_TYRE] != 0.0
+    mu_f = friction_coefficient(slip_f, p[P_C1], p[P_C2], p[P_C3], p[P_C4], exact, tab)
+    mu_b = friction_coefficient(slip_b, p[P_C1], p[P_C2], p[P_C3], p[P_C4], exact, tab)
 
     omega_motor = motor_speed(omega_b, i12)
-    L_sr = mutual_inductance(I, tab)
-    L_d = dynamic_inductance(I, tab)
+    L_sr, L_d = inductances(I, tab)
     M_em = electromagnetic_torque(I, L_sr)
     M_res = friction_torque(omega_motor, tab)
     F_air = air_force(v_s, p[P_CAIR], p[P_V_WIND])
@@ -103,6 +113,8 @@ def rhs(y, V, M_brake, p, tab, dy, o):
     dy[E_BRAKEB] = P_brakeb
     dy[E_STICK] = 0.0
 
+    if not write_o:
+        return
     o[O_A], o[O_EPS_F], o[O_EPS_B], o[O_OMEGA_MOT] = a_s, eps_f, eps_b, omega_motor
     o[O_M_MOTOR], o[O_M_RES], o[O_M_LOAD], o[O_M_WHEEL] = M_em, M_res, M_load, M_wheel
     o[O_V], o[O_I_DOT] = V, I_dot

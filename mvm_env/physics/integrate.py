@@ -9,7 +9,7 @@ alone or inside a batch gives bit-identical results.
 import numpy as np
 from numba import njit, prange
 
-from .derivatives import rhs
+from .derivatives import rhs, rhs_state
 from .layout import (E_STICK, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, P_I12, P_J_B, P_J_F,
                      P_J_R, P_M0, P_M_B, P_M_F, V_S)
 from .motor import dynamic_inductance
@@ -40,18 +40,18 @@ def _project(y, p, tab):
 
 @njit(cache=True)
 def rk4_step(y, V, M_brake, p, tab, dt, k, yt, o):
-    """Advance y in place by one RK4 step; k is (4, N_STATE) and yt (N_STATE,) scratch."""
+    """Advance y in place by one RK4 step; k is (4, N_STATE) and yt (N_STATE,) scratch (o unused)."""
     n = y.shape[0]
-    rhs(y, V, M_brake, p, tab, k[0], o)
+    rhs_state(y, V, M_brake, p, tab, k[0])
     for i in range(n):
         yt[i] = y[i] + 0.5 * dt * k[0, i]
-    rhs(yt, V, M_brake, p, tab, k[1], o)
+    rhs_state(yt, V, M_brake, p, tab, k[1])
     for i in range(n):
         yt[i] = y[i] + 0.5 * dt * k[1, i]
-    rhs(yt, V, M_brake, p, tab, k[2], o)
+    rhs_state(yt, V, M_brake, p, tab, k[2])
     for i in range(n):
         yt[i] = y[i] + dt * k[2, i]
-    rhs(yt, V, M_brake, p, tab, k[3], o)
+    rhs_state(yt, V, M_brake, p, tab, k[3])
     for i in range(n):
         y[i] += dt / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
     _project(y, p, tab)

@@ -18,12 +18,14 @@ STATE_NAMES = ("x", "v", "omega_f", "omega_b", "I", "E_batt", "E_cu", "E_mag", "
 # --- parameter vector p (axle values: the paper's units are the wheel pairs) ---------------
 (P_R_S, P_R_R, P_R_BATT, P_R_WIRE, P_V_BATT, P_J_R, P_I12, P_ETA, P_M_F, P_J_F, P_M_B, P_J_B,
  P_M0, P_L_F, P_L_B, P_W, P_G, P_R, P_C1, P_C2, P_C3, P_C4, P_V_EPS, P_ROLL_SCALE, P_CAIR,
- P_V_WIND, P_BALANCE, P_M_BRAKE_MAX) = range(28)
-N_PARAM = 28
+ P_V_WIND, P_BALANCE, P_M_BRAKE_MAX, P_EXACT_TYRE) = range(29)
+N_PARAM = 29
 
-# --- lookup tables tab[k, 0, :] = x, tab[k, 1, :] = y -------------------------------------
-T_LSR, T_LS, T_LR, T_MRES, T_MUROLL = 0, 1, 2, 3, 4
-N_TABLE = 5
+# --- tables: tab[k, 0] = x, tab[k, 1] = y (tab[k, 2] = second y) -------------------------
+T_IND, T_MRES, T_MUROLL = 0, 1, 2   # (I; L_sr, L_s + L_r), (omega_motor; M_res), (F_n; mu_roll)
+T_TYRE = 3                          # Pacejka shape: values (row 0) and slopes (row 1), uniform
+N_TABLE = 4
+TYRE_KNOTS = 2049                   # on |slip| in [0, 1]
 
 # --- outputs o (one evaluation of the right-hand side) ------------------------------------
 OUTPUT_NAMES = (
@@ -41,8 +43,21 @@ OUTPUT_NAMES = (
 N_OUT = len(OUTPUT_NAMES)
 
 
-def pack(params):
-    """(p, tab) float64 arrays for the kernels from a ``CarParams``."""
+def _union_tables(*tables):
+    """The tables resampled on the union of their x grids (exact for piecewise-linear ones)."""
+    x = np.unique(np.concatenate([np.asarray(t.x, float) for t in tables]))
+    return x, [np.interp(x, t.x, t.y) for t in tables]
+
+
+def pack(params, exact_tyre=False):
+    """(p, tab) float64 arrays for the kernels from a ``CarParams``.
+
+    One ``tab`` serves a whole batch of cars: rows of ``P`` may differ in every scalar except
+    the Pacejka shape c2, c3, c4, which the tyre table is built from (c1 scales it per car).
+    ``exact_tyre=True`` makes the kernels evaluate the Pacejka formula instead of the table.
+    """
+    from .tyre import shape_table
+
     m, bt, pt, fw, rw, b, t, a, br = (params.motor, params.battery, params.powertrain,
                                       params.front_wheels, params.rear_wheels, params.body,
                                       params.tyre, params.air, params.brakes)
@@ -56,13 +71,16 @@ def pack(params):
     p[P_V_EPS], p[P_ROLL_SCALE] = t.v_eps, t.roll_scale
     p[P_CAIR], p[P_V_WIND] = 0.5 * a.C * a.A * a.rho, a.v_wind
     p[P_BALANCE], p[P_M_BRAKE_MAX] = br.balance, br.M_brake_max
-    tables = (m.L_sr, m.L_s, m.L_r, m.M_res, t.mu_roll)
-    n = max(len(tb.x) for tb in tables)
-    tab = np.zeros((N_TABLE, 2, n))
-    for k, tb in enumerate(tables):
-        k_n = len(tb.x)
-        tab[k, 0, :k_n], tab[k, 1, :k_n] = tb.x, tb.y
-        # pad beyond the last point with increasing x and the last y: clamped extrapolation
-        tab[k, 0, k_n:] = tb.x[-1] + np.arange(1, n - k_n + 1)
-        tab[k, 1, k_n:] = tb.y[-1]
+    p[P_EXACT_TYRE] = 1.0 if exact_tyre else 0.0
+    x_I, (L_sr, L_s, L_r) = _union_tables(m.L_sr, m.L_s, m.L_r)
+    lin = ((x_I, L_sr, L_s + L_r), (m.M_res.x, m.M_res.y, None), (t.mu_roll.x, t.mu_roll.y, None))
+    n = max(TYRE_KNOTS, *(len(x) for x, _, _ in lin)) + 1
+    tab = np.zeros((N_TABLE, 3, n))
+    for k, (x, y, y2) in enumerate(lin):
+        k_n = len(x)
+        tab[k, 0, :k_n], tab[k, 0, k_n:] = x, np.inf     # +inf padding ends every scan
+        tab[k, 1, :k_n], tab[k, 1, k_n:] = y, y[-1]
+        if y2 is not None:
+            tab[k, 2, :k_n], tab[k, 2, k_n:] = y2, y2[-1]
+    tab[T_TYRE, 0, :TYRE_KNOTS], tab[T_TYRE, 1, :TYRE_KNOTS] = shape_table(t.c2, t.c3, t.c4)
     return p, tab

@@ -1,17 +1,57 @@
-"""Piecewise-linear lookup, clamped at both ends (the paper's Simulink look-up tables)."""
+"""Table lookups of the compiled core.
+
+Piecewise-linear tables (the paper's Simulink look-up tables) are clamped at both ends; x is
+padded with +inf past the last point, so a scan never runs into the padding. The inductance
+table carries two y rows on one x grid, so one segment search serves L_sr and L_s + L_r.
+"""
 
 from numba import njit
 
 
 @njit(cache=True, inline="always")
-def interp(tab, k, q):
-    """Value of table k of ``tab`` at q."""
-    xs = tab[k, 0]
-    ys = tab[k, 1]
-    n = xs.shape[0]
+def _segment(xs, q):
+    """j such that xs[j-1] <= q < xs[j] (1 <= j), or 0 if q <= xs[0]."""
     if q <= xs[0]:
-        return ys[0]
-    for j in range(1, n):
-        if q < xs[j]:
-            return ys[j - 1] + (ys[j] - ys[j - 1]) * (q - xs[j - 1]) / (xs[j] - xs[j - 1])
-    return ys[n - 1]
+        return 0
+    j = 1
+    while q >= xs[j]:
+        j += 1
+    return j
+
+
+@njit(cache=True, inline="always")
+def interp(tab, k, q):
+    """Row 1 of table k at q."""
+    xs = tab[k, 0]
+    j = _segment(xs, q)
+    if j == 0:
+        return tab[k, 1, 0]
+    f = (q - xs[j - 1]) / (xs[j] - xs[j - 1])
+    return tab[k, 1, j - 1] + (tab[k, 1, j] - tab[k, 1, j - 1]) * f
+
+
+@njit(cache=True, inline="always")
+def interp2(tab, k, q):
+    """Rows 1 and 2 of table k at q (one segment search)."""
+    xs = tab[k, 0]
+    j = _segment(xs, q)
+    if j == 0:
+        return tab[k, 1, 0], tab[k, 2, 0]
+    f = (q - xs[j - 1]) / (xs[j] - xs[j - 1])
+    y1 = tab[k, 1, j - 1] + (tab[k, 1, j] - tab[k, 1, j - 1]) * f
+    y2 = tab[k, 2, j - 1] + (tab[k, 2, j] - tab[k, 2, j - 1]) * f
+    return y1, y2
+
+
+@njit(cache=True, inline="always")
+def hermite_uniform(tab, k, n, lo, hi, q):
+    """C1 cubic Hermite interpolation of values tab[k, 0, :n] and slopes tab[k, 1, :n] given
+    on n uniform knots over [lo, hi]; q is clamped to [lo, hi]."""
+    h = (hi - lo) / (n - 1)
+    u = (min(max(q, lo), hi) - lo) / h
+    i = min(int(u), n - 2)
+    t = u - i
+    t2 = t * t
+    t3 = t2 * t
+    return ((2.0 * t3 - 3.0 * t2 + 1.0) * tab[k, 0, i] + (t3 - 2.0 * t2 + t) * h * tab[k, 1, i]
+            + (-2.0 * t3 + 3.0 * t2) * tab[k, 0, i + 1] + (t3 - t2) * h * tab[k, 1, i + 1])

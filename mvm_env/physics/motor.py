@@ -7,14 +7,14 @@ omega_motor); V supply voltage set by the chopper [V], 0 <= V <= V_batt.
 
 from numba import njit
 
-from .layout import T_LR, T_LS, T_LSR, T_MRES
-from .lookup import interp
+from .layout import T_IND, T_MRES
+from .lookup import interp, interp2
 
 
 @njit(cache=True, inline="always")
-def mutual_inductance(I, tab):
-    """L_sr(I)."""
-    return interp(tab, T_LSR, I)
+def inductances(I, tab):
+    """(L_sr(I), L_s(I) + L_r(I)): mutual and dynamic self inductance, one table search."""
+    return interp2(tab, T_IND, I)
 
 
 @njit(cache=True, inline="always")
@@ -32,7 +32,7 @@ def friction_torque(omega_motor, tab):
 @njit(cache=True, inline="always")
 def dynamic_inductance(I, tab):
     """L_s(I) + L_r(I), the inductance in front of dI/dt in equation XII."""
-    return interp(tab, T_LS, I) + interp(tab, T_LR, I)
+    return interp2(tab, T_IND, I)[1]
 
 
 @njit(cache=True, inline="always")
