@@ -1,0 +1,384 @@
+"""Race formats and the one reward formula, shared by the single env, the vector env and SB3.
+
+A ``RaceFormat`` says what ends an episode and what the race ranks by. ``compile_task`` turns
+a format (plus config overrides and the car) into a flat float64 ``task`` vector; the numba
+functions below take a batch of cars (rows) and that vector, so ``MVMRaceEnv`` (one row),
+``MVMRaceVectorEnv`` and the SB3 adapter (N rows) run literally the same reward code.
+
+Formats (standing start from exact rest in all of them):
+
+=============  ========  ==========  ==========  =========================================
+name           distance  time limit  budget      ranked by
+=============  ========  ==========  ==========  =========================================
+Sprint         200 m     60 s        -           time to cover the distance (least)
+TimeTrial      -         60 s        -           distance covered in the time (most)
+EnergyBudget   -         120 s       20 Wh       distance covered in the time (most)
+Eco            1000 m    144 s       -           battery energy to finish (least); the
+                                                 limit is 25 km/h average, slower = DNF
+=============  ========  ==========  ==========  =========================================
+
+Reward (every format, per control step from (t0, x0, E0) to (t1, x1, E1))::
+
+    r = w_p (x_e - x0) / x_s  -  w_t (t_e - t0) / T  -  w_E (E_e - E0) / E_s
+        + [finished this step] w_f  -  [time limit reached unfinished] w_dnf
+
+x_s is the goal distance D (or the format's x_ref), T the time limit, E_s the energy budget
+(or the format's E_ref). On the finishing step (t_e, x_e, E_e) is the crossing of the line,
+interpolated linearly inside the step (x_e = D), otherwise it is (t1, x1, E1). Progress
+therefore sums to exactly w_p for every finisher, and the time and energy terms sum to the
+race's own result: -w_t t_finish / T and -w_E E_finish / E_s.
+
+Why the weights rank policies the way the race does (G = return):
+
+* finisher:     G_f = w_p + w_f - w_t t_f / T - w_E E_f / E_s
+* non-finisher: G_n = w_p x_n / D - w_t - w_E E_n / E_s - w_dnf      (x_n < D, t = T)
+* Earlier / cheaper: among finishers G_f falls strictly with t_f (w_t > 0, Sprint) and with
+  E_f (w_E > 0, Eco); each format weights only what its race ranks (w_E = 0 in Sprint,
+  w_t = 0 in Eco) so no trade-off the race does not make can enter.
+* Finisher beats every non-finisher: G_f - G_n > w_f - w_E E_f / E_s + w_dnf. The battery
+  delivers at most P_bound = V_max^2 / R_total (the current of a series motor cannot exceed
+  V / R_total, its back-EMF being >= 0), so E_f <= E_bound = 1.1 P_bound T (10 % margin for
+  RK4 transients; V_max is the highest EMF randomisation can draw). ``compile_task`` sets
+  w_f = w_f,base + w_E E_bound / E_s, hence G_f - G_n > w_f,base + w_dnf > 0 for any
+  driving whatsoever.
+* Ending early never pays: the only early end is finishing, and from any step a finisher's
+  reward-to-go is w_p (1 - x/D) + w_f - w_t (t_f - t)/T - w_E (E_f - E)/E_s
+  > w_f,base - w_t >= 0 (w_f,base >= w_t in every format), so crossing the line is always
+  worth more than stopping short. The race time limit is a rule (``terminated``, observable
+  through "time remaining"); truncation only ever comes from registration's
+  ``max_episode_steps``, set above the limit.
+* Standing still never pays: it earns r = 0 (Eco, TimeTrial, EnergyBudget) or r < 0
+  (Sprint) every step and finishes nothing (Sprint, Eco: -w_dnf at the limit). It is the
+  worst possible policy in Sprint (G = -w_t - w_dnf), TimeTrial and EnergyBudget (G = 0),
+  and in Eco it ranks below every finisher.
+* Throttle and brake at once only waste: no term rewards braking. It costs time (Sprint),
+  distance (TimeTrial, EnergyBudget: the budget burns faster) or energy (Eco) through the
+  physics alone, so it can only lower the return.
+
+All weights are dimensionless; the defaults are in ``FORMATS`` and can be overridden with
+``config["reward_weights"]`` (the derived part of w_f is always added).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+from numba import njit
+
+from .physics.layout import (
+    E_BATT,
+    I_M,
+    OMEGA_B,
+    OMEGA_F,
+    P_I12,
+    P_M_BRAKE_MAX,
+    P_R,
+    P_R_BATT,
+    P_R_R,
+    P_R_S,
+    P_R_WIRE,
+    P_V_BATT,
+    P_V_EPS,
+    V_S,
+    X,
+)
+from .physics.tyre import slip
+
+WH = 3600.0  # [J / Wh]
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Dimensionless weights of the reward parts (see the module docstring)."""
+
+    progress: float = 1.0   # per goal distance (or x_ref) covered
+    time: float = 0.0       # per time limit elapsed
+    energy: float = 0.0     # per energy scale (budget or E_ref) drawn from the battery
+    finish: float = 0.0     # base finish bonus; compile_task adds w_E E_bound / E_s
+    dnf: float = 0.0        # penalty for reaching the time limit without finishing
+
+    def replace(self, **changes) -> RewardWeights:
+        names = [f.name for f in fields(self)]
+        for k, v in changes.items():
+            if k not in names:
+                raise ValueError(f"reward_weights: unknown key {k!r} (valid: {', '.join(names)})")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v < 0:
+                raise ValueError(f"reward_weights.{k} = {v!r}: must be a finite number >= 0")
+        return replace(self, **{k: float(v) for k, v in changes.items()})
+
+
+@dataclass(frozen=True)
+class RaceFormat:
+    """One race: what ends it, what it ranks by, and the reward weights that rank the same way.
+
+    distance [m] is the goal (None: drive as far as possible); time_limit [s] the race rule
+    (an Eco-style format gives min_avg_speed [m/s] instead: time_limit = distance /
+    min_avg_speed); energy_budget_Wh [Wh] a battery budget after which the supply is cut
+    (V = 0). x_ref [m] and E_ref_Wh [Wh] are the normalisation scales when there is no goal
+    distance / no budget.
+    """
+
+    name: str
+    description: str
+    ranking: str                       # "time", "distance" or "energy"
+    time_limit: float                  # [s]
+    distance: float | None = None      # [m]
+    energy_budget_Wh: float | None = None   # [Wh]
+    min_avg_speed: float | None = None      # [m/s]
+    x_ref: float = 1000.0              # [m]
+    E_ref_Wh: float = 20.0             # [Wh]
+    weights: RewardWeights = field(default_factory=RewardWeights)
+
+
+FORMATS: dict[str, RaceFormat] = {
+    "Sprint": RaceFormat(
+        "Sprint", "standing start, cover 200 m in the least time", "time",
+        time_limit=60.0, distance=200.0, E_ref_Wh=20.0,
+        weights=RewardWeights(progress=1.0, time=1.0, finish=1.0, dnf=1.0)),
+    "TimeTrial": RaceFormat(
+        "TimeTrial", "standing start, cover the longest distance in 60 s", "distance",
+        time_limit=60.0, x_ref=1000.0, E_ref_Wh=60.0,
+        weights=RewardWeights(progress=1.0)),
+    "EnergyBudget": RaceFormat(
+        "EnergyBudget", "longest distance in 120 s on a 20 Wh battery budget (supply cut "
+        "when spent)", "distance", time_limit=120.0, energy_budget_Wh=20.0, x_ref=1000.0,
+        weights=RewardWeights(progress=1.0)),
+    "Eco": RaceFormat(
+        "Eco", "Shell Eco-marathon style: 1 km at >= 25 km/h average (144 s) with the least "
+        "battery energy; not finishing in time is a DNF", "energy",
+        time_limit=1000.0 / (25.0 / 3.6), distance=1000.0, min_avg_speed=25.0 / 3.6,
+        E_ref_Wh=40.0, weights=RewardWeights(progress=1.0, energy=1.0, finish=1.0, dnf=1.0)),
+}
+
+#: Reward part names, in the order of the ``parts`` arrays and of info["rewards"].
+REWARD_PARTS = ("progress", "time", "energy", "finish", "dnf")
+
+
+def get_format(name) -> RaceFormat:
+    if isinstance(name, RaceFormat):
+        return name
+    if name not in FORMATS:
+        raise ValueError(f"format = {name!r}: unknown race format (valid: {', '.join(FORMATS)})")
+    return FORMATS[name]
+
+
+# --- task vector (constants shared by every car of a batch) ---------------------------------
+(K_HAS_GOAL, K_D, K_T, K_N_LIMIT, K_CDT, K_HAS_BUDGET, K_BUDGET, K_W_P, K_W_T, K_W_E, K_W_F,
+ K_W_DNF, K_XS, K_ES, K_VS, K_IS, K_OMS, K_E_BOUND) = range(18)
+K_OBS_LO = 18
+N_OBS = 13
+K_OBS_HI = K_OBS_LO + N_OBS
+N_TASK = K_OBS_HI + N_OBS
+
+# --- per-car race state R[j, :] -----------------------------------------------------------
+(R_K, R_X0, R_E0, R_A0, R_A1, R_V, R_M, R_CUT, R_DONE, R_FIN, R_TEND, R_XEND,
+ R_EEND) = range(13)
+R_T, R_X, R_VS, R_E = 13, 14, 15, 16   # t [s], x [m], v [m/s], E_batt [J] after the step
+R_PARTS = 17                          # the weighted reward parts, in REWARD_PARTS order
+N_RACE = R_PARTS + 5
+
+#: Observation names, in order; physical value = obs * scale (see ``obs_scales``).
+OBS_NAMES = ("v", "x", "x_remaining", "t", "t_remaining", "I", "omega_motor", "slip_b",
+             "slip_f", "E_used", "E_remaining", "a_voltage", "a_brake")
+OBS_UNITS = ("m/s", "m", "m", "s", "s", "A", "rad/s", "-", "-", "J", "J", "-", "-")
+V_SCALE = 20.0   # [m/s] speed scale (top speed of the default car is 15.5 m/s)
+#: Box bounds of the normalised observation (the same for every config, so spaces never
+#: change on reset); observations are clipped to them.
+OBS_LOW = np.array([0, 0, 0, 0, 0, 0, 0, -1, -1, 0, 0, -1, -1], dtype=np.float32)
+OBS_HIGH = np.array([2, 3, 1, 1, 1, 1.5, 2, 1, 1, 50, 1, 1, 1], dtype=np.float32)
+E_BOUND_MARGIN = 1.1
+
+
+@dataclass(frozen=True)
+class Task:
+    """A compiled race: the format with overrides applied and the derived constants."""
+
+    format: RaceFormat
+    distance: float | None        # [m]
+    time_limit: float             # [s]
+    energy_budget: float | None   # [J]
+    weights: RewardWeights        # as configured (finish is the base value)
+    finish_bonus: float           # effective w_f (base + derived)
+    E_bound: float                # [J] upper bound on battery energy in one race
+    x_scale: float                # [m] progress / distance scale (D, else x_ref)
+    E_scale: float                # [J] energy scale (budget, else E_ref)
+    n_limit: int                  # control steps to the time limit
+    vector: np.ndarray            # float64 (N_TASK,)
+    scales: np.ndarray            # float64 (N_OBS,) physical value = obs * scale
+    obs_low: np.ndarray           # float32 (N_OBS,)
+    obs_high: np.ndarray          # float32 (N_OBS,)
+
+
+def compile_task(fmt: RaceFormat, p_nominal: np.ndarray, *, control_dt: float,
+                 V_max_bound: float, distance=None, time_limit=None, energy_budget_Wh=None,
+                 weights: dict | None = None) -> Task:
+    """Resolve a format with overrides against a car (its packed parameter vector).
+
+    V_max_bound [V] is the highest battery EMF a car of this config can have (randomisation
+    included); it sets the energy bound behind the derived finish bonus.
+    """
+    D = fmt.distance if distance is None else distance
+    T = fmt.time_limit if time_limit is None else time_limit
+    if time_limit is None and distance is not None and fmt.min_avg_speed is not None:
+        T = D / fmt.min_avg_speed        # Eco: the rule is the average speed
+    B_Wh = fmt.energy_budget_Wh if energy_budget_Wh is None else energy_budget_Wh
+    w = fmt.weights.replace(**(weights or {}))
+    n_limit = int(round(T / control_dt))
+    if abs(n_limit * control_dt - T) > 1e-9 * max(T, 1.0) or n_limit < 1:
+        raise ValueError(f"time_limit = {T} s with control_dt = {control_dt} s: the race time "
+                         "limit must be a whole number (>= 1) of control steps")
+    R_total = p_nominal[P_R_S] + p_nominal[P_R_R] + p_nominal[P_R_BATT] + p_nominal[P_R_WIRE]
+    E_bound = E_BOUND_MARGIN * V_max_bound ** 2 / R_total * T
+    E_s = B_Wh * WH if B_Wh is not None else fmt.E_ref_Wh * WH
+    x_s = D if D is not None else fmt.x_ref
+    w_f = w.finish + (w.energy * E_bound / E_s if D is not None else 0.0)
+    if D is None:
+        w_f = 0.0
+
+    I_s = p_nominal[P_V_BATT] / R_total                  # locked-rotor current [A]
+    om_s = p_nominal[P_I12] * V_SCALE / p_nominal[P_R]   # motor speed at V_SCALE [rad/s]
+    scales = np.array([V_SCALE, x_s, x_s, T, T, I_s, om_s, 1.0, 1.0, E_s, E_s, 1.0, 1.0])
+    low, high = OBS_LOW.astype(np.float64), OBS_HIGH.astype(np.float64)
+
+    k = np.zeros(N_TASK)
+    k[K_HAS_GOAL] = D is not None
+    k[K_D] = D if D is not None else 0.0
+    k[K_T], k[K_N_LIMIT], k[K_CDT] = T, n_limit, control_dt
+    k[K_HAS_BUDGET] = B_Wh is not None
+    k[K_BUDGET] = B_Wh * WH if B_Wh is not None else 0.0
+    k[K_W_P], k[K_W_T], k[K_W_E], k[K_W_F], k[K_W_DNF] = w.progress, w.time, w.energy, w_f, w.dnf
+    k[K_XS], k[K_ES], k[K_VS], k[K_IS], k[K_OMS] = x_s, E_s, V_SCALE, I_s, om_s
+    k[K_E_BOUND] = E_bound
+    k[K_OBS_LO:K_OBS_LO + N_OBS] = low
+    k[K_OBS_HI:K_OBS_HI + N_OBS] = high
+    return Task(fmt, D, T, B_Wh * WH if B_Wh is not None else None, w, w_f, E_bound, x_s, E_s,
+                n_limit, k, scales, low.astype(np.float32), high.astype(np.float32))
+
+
+# --- batch functions (rows are cars) -------------------------------------------------------
+@njit(cache=True)
+def _r_total(p):
+    return p[P_R_S] + p[P_R_R] + p[P_R_BATT] + p[P_R_WIRE]
+
+
+@njit(cache=True)
+def apply_actions(A, Y, P, task, R, V, M):
+    """Clip actions to [-1, 1] and map them to V [V] and M_brake [N*m]; remember (x0, E0).
+
+    Returns the flat index (car * 2 + component) of the first non-finite action, or -1 if all
+    are finite, or -2 if all are finite and some car may spend its energy budget within this
+    step (the caller then advances in chunks and calls ``cut_supply`` between them).
+    """
+    near = False
+    has_budget = task[K_HAS_BUDGET] > 0.5
+    margin = E_BOUND_MARGIN * task[K_CDT]
+    for j in range(A.shape[0]):
+        a0, a1 = A[j, 0], A[j, 1]
+        if not math.isfinite(a0):
+            return 2 * j
+        if not math.isfinite(a1):
+            return 2 * j + 1
+        a0 = min(max(a0, -1.0), 1.0)
+        a1 = min(max(a1, -1.0), 1.0)
+        R[j, R_A0], R[j, R_A1] = a0, a1
+        V[j] = 0.5 * (a0 + 1.0) * P[j, P_V_BATT]
+        M[j] = 0.5 * (a1 + 1.0) * P[j, P_M_BRAKE_MAX]
+        R[j, R_X0], R[j, R_E0] = Y[j, X], Y[j, E_BATT]
+        if has_budget:
+            left = task[K_BUDGET] - Y[j, E_BATT]
+            if left <= 0.0 or R[j, R_CUT] > 0.5:
+                V[j] = 0.0
+                R[j, R_CUT] = 1.0
+            elif left < V[j] * V[j] / _r_total(P[j]) * margin:
+                near = True
+        R[j, R_V], R[j, R_M] = V[j], M[j]
+    return -2 if near else -1
+
+
+@njit(cache=True)
+def cut_supply(Y, task, R, V):
+    """Battery cut-out: V = 0 for every car that has spent its energy budget."""
+    if task[K_HAS_BUDGET] > 0.5:
+        for j in range(Y.shape[0]):
+            if Y[j, E_BATT] >= task[K_BUDGET]:
+                V[j] = 0.0
+                R[j, R_CUT] = 1.0
+                R[j, R_V] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _put(o, task, i, value):
+    o[i] = min(max(value, task[K_OBS_LO + i]), task[K_OBS_HI + i])
+
+
+@njit(cache=True)
+def observe(Y, P, task, R, obs):
+    """Normalised float32 observation of every car, clipped to the Box bounds."""
+    xs, Es = task[K_XS], task[K_ES]
+    has_goal, has_budget = task[K_HAS_GOAL] > 0.5, task[K_HAS_BUDGET] > 0.5
+    for j in range(Y.shape[0]):
+        y, p, o = Y[j], P[j], obs[j]
+        k = R[j, R_K]
+        _put(o, task, 0, y[V_S] / task[K_VS])
+        _put(o, task, 1, y[X] / xs)
+        _put(o, task, 2, max(task[K_D] - y[X], 0.0) / xs if has_goal else 0.0)
+        _put(o, task, 3, k / task[K_N_LIMIT])
+        _put(o, task, 4, (task[K_N_LIMIT] - k) / task[K_N_LIMIT])
+        _put(o, task, 5, y[I_M] / task[K_IS])
+        _put(o, task, 6, p[P_I12] * y[OMEGA_B] / task[K_OMS])
+        _put(o, task, 7, slip(y[OMEGA_B], y[V_S], p[P_R], p[P_V_EPS]))
+        _put(o, task, 8, slip(y[OMEGA_F], y[V_S], p[P_R], p[P_V_EPS]))
+        _put(o, task, 9, y[E_BATT] / Es)
+        _put(o, task, 10, max(task[K_BUDGET] - y[E_BATT], 0.0) / Es if has_budget else 0.0)
+        _put(o, task, 11, R[j, R_A0])
+        _put(o, task, 12, R[j, R_A1])
+
+
+@njit(cache=True)
+def finish_step(Y, P, task, R, obs, reward, term):
+    """After the physics: rewards and their parts, race end, results, observations."""
+    has_goal = task[K_HAS_GOAL] > 0.5
+    D, T, cdt = task[K_D], task[K_T], task[K_CDT]
+    for j in range(Y.shape[0]):
+        k = R[j, R_K] + 1.0
+        R[j, R_K] = k
+        t0, t1 = (k - 1.0) * cdt, k * cdt
+        x0, E0 = R[j, R_X0], R[j, R_E0]
+        x_e, t_e, E_e = Y[j, X], t1, Y[j, E_BATT]
+        finished = False
+        if has_goal and x_e >= D:
+            dx = x_e - x0
+            f = (D - x0) / dx if dx > 0.0 else 1.0   # where inside the step the line was
+            t_e = t0 + f * cdt
+            E_e = E0 + f * (E_e - E0)
+            x_e = D
+            finished = True
+        time_up = k >= task[K_N_LIMIT] - 0.5
+        p_prog = task[K_W_P] * (x_e - x0) / task[K_XS]
+        p_time = 0.0 - task[K_W_T] * (t_e - t0) / T
+        p_energy = 0.0 - task[K_W_E] * (E_e - E0) / task[K_ES]
+        p_fin = task[K_W_F] if finished else 0.0
+        p_dnf = 0.0 - task[K_W_DNF] if (has_goal and time_up and not finished) else 0.0
+        R[j, R_PARTS], R[j, R_PARTS + 1], R[j, R_PARTS + 2] = p_prog, p_time, p_energy
+        R[j, R_PARTS + 3], R[j, R_PARTS + 4] = p_fin, p_dnf
+        R[j, R_T], R[j, R_X], R[j, R_VS], R[j, R_E] = t1, Y[j, X], Y[j, V_S], Y[j, E_BATT]
+        reward[j] = p_prog + p_time + p_energy + p_fin + p_dnf
+        done = finished or time_up
+        term[j] = done
+        if done:
+            R[j, R_DONE] = 1.0
+            R[j, R_FIN] = 1.0 if (finished or not has_goal) else 0.0
+            R[j, R_TEND], R[j, R_XEND], R[j, R_EEND] = t_e, x_e, E_e
+    observe(Y, P, task, R, obs)
+
+
+def race_result(R_row, fmt_name: str) -> dict:
+    """info["race"] of a finished episode from its race-state row."""
+    E_Wh = float(R_row[R_EEND]) / WH
+    dist = float(R_row[R_XEND])
+    return {"finished": bool(R_row[R_FIN] > 0.5), "time": float(R_row[R_TEND]),
+            "distance": dist, "energy_Wh": E_Wh,
+            "m_per_Wh": dist / E_Wh if E_Wh > 0.0 else 0.0, "format": fmt_name}

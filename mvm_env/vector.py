@@ -1,0 +1,233 @@
+"""MVMRaceVectorEnv: N race cars stepped together by the numba batch kernel.
+
+    >>> import gymnasium as gym
+    >>> envs = gym.make_vec("mvm_env:mvm_env/Eco-v0", num_envs=256)   # vector_entry_point
+    >>> obs, info = envs.reset(seed=0)                                  # env i gets seed 0 + i
+    >>> obs, rew, term, trunc, info = envs.step(envs.action_space.sample())
+
+Same physics, rewards and episode ends as N ``MVMRaceEnv`` (the shared ``_Cars`` core and
+``mvm_env.tasks`` batch functions), bit-identical to them. Autoreset is Gymnasium's default
+next-step mode: the step after a sub-env terminates or truncates returns its reset
+observation with reward 0 and both flags False, and ignores its action. Truncation comes
+from this env's own step counter (``max_episode_steps``, default: the race time limit /
+control_dt + 10). info holds arrays over the envs ("V", "M_brake", "t", "x", "v", "E_batt",
+"battery_cut", "rewards": {part: array}) with "_key" masks, and "race" (a dict of arrays)
+with the "_race" mask for the envs whose episode ended this step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from . import tasks
+from .env import ResetNeeded, _Cars, _make_renderer, _unknown, resolve_config
+from .tasks import OBS_HIGH, OBS_LOW, R_CUT, R_E, R_M, R_PARTS, R_T, R_V, R_VS, R_X, REWARD_PARTS
+
+__all__ = ["MVMRaceVectorEnv", "PARALLEL_MIN_ENVS", "seed_list"]
+
+#: With this many cars or more the batch is spread over the cores (numba prange) by default.
+PARALLEL_MIN_ENVS = 64
+
+
+def seed_list(seed, num_envs: int) -> list:
+    """Per-env seeds: None -> all None, int s -> s + i, a sequence -> itself."""
+    if seed is None:
+        return [None] * num_envs
+    if isinstance(seed, (int, np.integer)):
+        return [int(seed) + i for i in range(num_envs)]
+    seeds = list(seed)
+    if len(seeds) != num_envs:
+        raise ValueError(f"seed = {seed!r}: needs one seed per env ({num_envs}), got {len(seeds)}")
+    return seeds
+
+
+def _kernel(parallel, num_envs):
+    if parallel == "auto":
+        return "parallel" if num_envs >= PARALLEL_MIN_ENVS else "batch"
+    if parallel is True:
+        return "parallel"
+    if parallel is False:
+        return "batch"
+    raise ValueError(f"parallel = {parallel!r}: must be True, False or 'auto' (parallel for "
+                     f"num_envs >= {PARALLEL_MIN_ENVS})")
+
+
+class MVMRaceVectorEnv(VectorEnv):
+    """N independent cars of one config (see the module docstring and ``MVMRaceEnv``).
+
+    Args:
+        num_envs: number of cars.
+        config: as for MVMRaceEnv (``default_config()`` keys).
+        race_format: default format when config has no "format" (set by the registered ids).
+        max_episode_steps: truncation step count (default: time limit / control_dt + 10).
+        render_mode: "rgb_array" (a tuple of frames, one per car) or None.
+        parallel: True / False / "auto" (numba prange kernel when num_envs >= 64).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10,
+                "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, config: dict | None = None, *,
+                 race_format: str | None = None, max_episode_steps: int | None = None,
+                 render_mode: str | None = None, parallel="auto"):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
+                or num_envs < 1:
+            raise ValueError(f"num_envs = {num_envs!r}: must be an integer >= 1")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r}: allowed are "
+                             f"{self.metadata['render_modes']} or None")
+        self.num_envs = int(num_envs)
+        self._setup = resolve_config(config, race_format)
+        self._max_steps_arg = max_episode_steps
+        self.max_episode_steps = self._max_steps(self._setup)
+        self.render_mode = render_mode
+        self.kernel = _kernel(parallel, self.num_envs)
+        self.metadata = dict(self.metadata, render_fps=1.0 / self._setup.task.vector[tasks.K_CDT])
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.single_observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._cars = _Cars(self.num_envs, self._setup, kernel=self.kernel)
+        self._rngs = [None] * self.num_envs
+        self.steps = np.zeros(self.num_envs, dtype=np.int64)
+        self.prev_done = np.zeros(self.num_envs, dtype=np.bool_)
+        self._started = False
+        self._renderers = None
+
+    def _max_steps(self, setup):
+        if self._max_steps_arg is None:
+            return setup.max_episode_steps
+        m = self._max_steps_arg
+        if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
+            raise ValueError(f"max_episode_steps = {m!r}: must be an integer >= 1")
+        return int(m)
+
+    @property
+    def config(self) -> dict:
+        return dict(self._setup.config)
+
+    @property
+    def task(self) -> tasks.Task:
+        return self._setup.task
+
+    def reset(self, *, seed=None, options: dict | None = None):
+        """Reset every car; seed int s gives env i the seed s + i, or pass a list of seeds."""
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else None)
+        seeds = seed_list(seed, self.num_envs)
+        if options:
+            extra = set(options) - {"config"}
+            if extra:
+                raise ValueError(_unknown("reset options", sorted(extra)[0], ["config"]))
+            new = options.get("config")
+            if new:
+                if not isinstance(new, dict):
+                    raise ValueError(f"options['config'] = {new!r}: must be a dict of config "
+                                     "changes (see default_config())")
+                self._setup = resolve_config({**self._setup.config, **new})
+                self._cars.set_setup(self._setup)
+                self.max_episode_steps = self._max_steps(self._setup)
+                self.metadata = dict(self.metadata,
+                                     render_fps=1.0 / self._setup.task.vector[tasks.K_CDT])
+        for j, s in enumerate(seeds):
+            if s is not None or self._rngs[j] is None:
+                self._rngs[j], _ = seeding.np_random(s)
+            self._cars.reset_row(j, self._rngs[j])
+        self.steps[:] = 0
+        self.prev_done[:] = False
+        self._started = True
+        info = {}
+        if self._setup.ranges:
+            info["car"] = {name: np.array([self._cars.randomized(j)[name]
+                                           for j in range(self.num_envs)])
+                           for name, _, _ in self._setup.ranges}
+            info["_car"] = np.ones(self.num_envs, dtype=np.bool_)
+        return self._cars.obs.copy(), info
+
+    def step(self, actions):
+        if not self._started:
+            raise ResetNeeded("MVMRaceVectorEnv: call reset() before step()")
+        cars = self._cars
+        A = np.asarray(actions, dtype=np.float64)
+        if A.shape != (self.num_envs, 2):
+            raise ValueError(f"actions: must have shape ({self.num_envs}, 2) (voltage, brake "
+                             f"per env), got {A.shape}")
+        cars.A[:] = A
+        resetting = self.prev_done
+        any_reset = bool(resetting.any())
+        if any_reset:
+            cars.A[resetting] = -1.0      # their actions are ignored (next-step autoreset)
+        cars.step(batch=True)
+        self.steps += 1
+        reward = cars.reward.copy()
+        terminated = cars.term.copy()
+        truncated = self.steps >= self.max_episode_steps
+        done = terminated | truncated
+        R = cars.R
+        info = {"V": R[:, R_V].copy(), "M_brake": R[:, R_M].copy(), "t": R[:, R_T].copy(),
+                "x": R[:, R_X].copy(), "v": R[:, R_VS].copy(), "E_batt": R[:, R_E].copy(),
+                "battery_cut": R[:, R_CUT] > 0.5,
+                "rewards": {name: R[:, R_PARTS + i].copy() for i, name in enumerate(REWARD_PARTS)}}
+        mask = np.ones(self.num_envs, dtype=np.bool_)
+        for key in ("V", "M_brake", "t", "x", "v", "E_batt", "battery_cut"):
+            info["_" + key] = mask
+        info["_rewards"] = mask
+        ended = done & ~resetting
+        if ended.any():
+            info["race"] = self._race_arrays(np.flatnonzero(ended))
+            info["_race"] = ended
+        if any_reset:
+            idx = np.flatnonzero(resetting)
+            for j in idx:
+                cars.reset_row(j, self._rngs[j])
+                for key in ("V", "M_brake", "t", "x", "v", "E_batt"):
+                    info[key][j] = 0.0
+                info["battery_cut"][j] = False
+            info["_rewards"] = ~resetting
+            for name in REWARD_PARTS:
+                info["rewards"][name][idx] = 0.0
+            reward[idx] = 0.0
+            terminated[idx] = False
+            truncated[idx] = False
+            self.steps[idx] = 0
+            if self._setup.ranges:
+                info["car"] = {name: np.zeros(self.num_envs) for name, _, _ in self._setup.ranges}
+                for j in idx:
+                    for name, value in self._cars.randomized(j).items():
+                        info["car"][name][j] = value
+                info["_car"] = resetting.copy()
+        self.prev_done = terminated | truncated
+        return cars.obs.copy(), reward, terminated, truncated, info
+
+    def _race_arrays(self, idx) -> dict:
+        n = self.num_envs
+        out = {"finished": np.zeros(n, dtype=np.bool_), "time": np.zeros(n),
+               "distance": np.zeros(n), "energy_Wh": np.zeros(n), "m_per_Wh": np.zeros(n),
+               "format": np.full(n, None, dtype=object)}
+        for j in idx:
+            for k, v in self._cars.race(j).items():
+                out[k][j] = v
+        return out
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self._renderers is None:
+            self._renderers = [_make_renderer(self.render_mode, self._setup)
+                               for _ in range(self.num_envs)]
+        return tuple(r.render(self._cars.readout(j)) for j, r in enumerate(self._renderers))
+
+    def close_extras(self, **kwargs):
+        if self._renderers is not None:
+            for r in self._renderers:
+                r.close()
+            self._renderers = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderers"] = None
+        return state
+
