@@ -370,6 +370,25 @@ def _make_renderer(render_mode, setup: _Setup):
                     R=car.tyre.R)
 
 
+def _reset_config(env, options) -> bool:
+    """Apply reset(options={"config": {...}}) to an env or vector env; True if it changed."""
+    if not options:
+        return False
+    extra = set(options) - {"config"}
+    if extra:
+        raise ValueError(_unknown("reset options", sorted(extra)[0], ["config"]))
+    new = options.get("config")
+    if not new:
+        return False
+    if not isinstance(new, dict):
+        raise ValueError(f"options['config'] = {new!r}: must be a dict of config "
+                         "changes (see default_config())")
+    env._setup = resolve_config({**env._setup.config, **new})
+    env._cars.set_setup(env._setup)
+    env.metadata = dict(env.metadata, render_fps=1.0 / env._setup.task.vector[tasks.K_CDT])
+    return True
+
+
 def _action_array(action) -> np.ndarray:
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (2,):
@@ -555,19 +574,7 @@ class MVMRaceEnv(gym.Env):
     # --- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if options:
-            extra = set(options) - {"config"}
-            if extra:
-                raise ValueError(_unknown("reset options", sorted(extra)[0], ["config"]))
-            new = options.get("config")
-            if new:
-                if not isinstance(new, dict):
-                    raise ValueError(f"options['config'] = {new!r}: must be a dict of config "
-                                     "changes (see default_config())")
-                self._setup = resolve_config({**self._setup.config, **new})
-                self._cars.set_setup(self._setup)
-                self.metadata = dict(self.metadata,
-                                     render_fps=1.0 / self._setup.task.vector[tasks.K_CDT])
+        _reset_config(self, options)
         self._check_steps()
         self._cars.reset_row(0, self.np_random)
         self._needs_reset = False

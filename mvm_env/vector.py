@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import tasks
-from .env import ResetNeeded, _Cars, _make_renderer, _unknown, resolve_config
+from .env import ResetNeeded, _Cars, _make_renderer, _reset_config, resolve_config
 from .tasks import OBS_HIGH, OBS_LOW, R_CUT, R_E, R_M, R_PARTS, R_T, R_V, R_VS, R_X, REWARD_PARTS
 
 __all__ = ["MVMRaceVectorEnv", "PARALLEL_MIN_ENVS", "seed_list"]
@@ -118,20 +118,8 @@ class MVMRaceVectorEnv(VectorEnv):
         """Reset every car; seed int s gives env i the seed s + i, or pass a list of seeds."""
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else None)
         seeds = seed_list(seed, self.num_envs)
-        if options:
-            extra = set(options) - {"config"}
-            if extra:
-                raise ValueError(_unknown("reset options", sorted(extra)[0], ["config"]))
-            new = options.get("config")
-            if new:
-                if not isinstance(new, dict):
-                    raise ValueError(f"options['config'] = {new!r}: must be a dict of config "
-                                     "changes (see default_config())")
-                self._setup = resolve_config({**self._setup.config, **new})
-                self._cars.set_setup(self._setup)
-                self.max_episode_steps = self._max_steps(self._setup)
-                self.metadata = dict(self.metadata,
-                                     render_fps=1.0 / self._setup.task.vector[tasks.K_CDT])
+        if _reset_config(self, options):
+            self.max_episode_steps = self._max_steps(self._setup)
         for j, s in enumerate(seeds):
             if s is not None or self._rngs[j] is None:
                 self._rngs[j], _ = seeding.np_random(s)
