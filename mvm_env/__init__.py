@@ -51,6 +51,7 @@ def make(env_id: str, config: dict | None = None, **kwargs):
         key = env_id.split(":", 1)[-1]
         fmt = ENV_IDS[key][0] if key in ENV_IDS else None
         kwargs["max_episode_steps"] = resolve_config(config, fmt).max_episode_steps
+    kwargs.setdefault("truncation_steps", kwargs["max_episode_steps"])
     if config is not None:
         kwargs["config"] = config
     return gymnasium.make(env_id, **kwargs)

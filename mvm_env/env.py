@@ -521,8 +521,9 @@ class MVMRaceEnv(gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None, *,
-                 race_format: str | None = None):
+                 race_format: str | None = None, truncation_steps: int | None = None):
         self._race_format = race_format
+        self._truncation_steps = truncation_steps   # the TimeLimit around us, if known
         self._setup = resolve_config(config, race_format)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}: allowed are "
@@ -555,13 +556,19 @@ class MVMRaceEnv(gym.Env):
         """Warn if the registered max_episode_steps would truncate this config's race.
 
         gym.make puts the TimeLimit outside this env, so an explicit max_episode_steps passed
-        to gym.make is invisible here; ``mvm_env.make`` sets it from the config.
+        to gym.make is invisible here; ``mvm_env.make`` sets it from the config and tells the
+        env (``truncation_steps``).
         """
         spec = self.spec
         need = self._setup.task.n_limit
-        if spec is None or spec.id not in gym.registry or self._steps_warned:
+        if self._steps_warned:
             return
-        reg = gym.registry[spec.id].max_episode_steps
+        if self._truncation_steps is not None:
+            reg = self._truncation_steps
+        elif spec is not None and spec.id in gym.registry:
+            reg = gym.registry[spec.id].max_episode_steps
+        else:
+            return
         if reg is not None and reg < need:
             self._steps_warned = True
             gym.logger.warn(

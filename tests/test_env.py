@@ -369,3 +369,22 @@ def test_render_rgb_array_readout():
     readout = MVMRaceEnv()._cars.readout(0)
     assert {"t", "x", "v", "I", "V", "M_brake", "E_batt_Wh", "distance_goal",
             "format"} <= set(readout)
+
+
+def test_mvm_env_make_fits_the_time_limit_to_the_config_without_a_warning():
+    import warnings
+
+    import gymnasium as gym
+
+    import mvm_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = mvm_env.make("mvm_env/Sprint-v0", config={"control_dt": 0.01})
+        env.reset(seed=0)
+    assert env.spec.max_episode_steps == 6010
+    plain = gym.make("mvm_env/Sprint-v0", config={"control_dt": 0.01})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        plain.reset(seed=0)
+    assert any("TimeLimit truncates the race" in str(w.message) for w in caught)
