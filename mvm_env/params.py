@@ -128,7 +128,7 @@ class Tyre:
     c2: float = _f(1.4, "-", "paper", doc="Pacejka shape coefficient")
     c3: float = _f(7.936, "-", "paper", doc="Pacejka coefficient (slip as a fraction)")
     c4: float = _f(-10.0, "-", "paper", "finite", "Pacejka curvature coefficient")
-    v_eps: float = _f(0.2, "m/s", "derived", doc="low-speed floor of the slip denominator (see README)")
+    v_eps: float = _f(1.0, "m/s", "derived", doc="low-speed floor of the slip denominator (README: study)")
     mu_roll: Table = _t((200, 400, 600, 800, 1000), (0.013, 0.014, 0.015, 0.016, 0.017), "N", "-",
                         "estimate", "rolling coefficient per wheel vs its normal load, 3 bar")
     roll_scale: float = _f(1.0, "-", "derived", "nonnegative", "multiplier on mu_roll (randomisation)")

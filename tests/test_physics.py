@@ -152,6 +152,7 @@ def test_motor_nominal_speed_at_48V():
 @pytest.mark.parametrize("brake,params", [
     (0.0, CarParams()), (550.0, CarParams()), (100.0, CarParams()),
     (0.0, CarParams().replace(v_wind=5.0)), (300.0, CarParams().replace(v_wind=5.0)),
+    (0.0, CarParams().replace(v_wind=-5.0)),     # a tail wind the held wheels resist
 ])
 def test_standstill_stays_exactly_at_rest(brake, params):
     tel = simulate(2.0, 0.0, brake, params=params)
@@ -297,7 +298,7 @@ def test_simulate_equals_rk4_advance():
     p = CarParams().replace(i12=6.0)
     tel = simulate(0.3, V_FULL, 10.0, params=p, control_dt=0.1)
     y = np.zeros(N_STATE)
-    rk4_advance(y, V_FULL, 10.0, *pack(p), DEFAULT_DT, 3000)
+    rk4_advance(y, V_FULL, 10.0, *pack(p), DEFAULT_DT, round(0.3 / DEFAULT_DT))
     assert np.array_equal(tel.states[-1], y)
 
 

@@ -148,7 +148,7 @@ def test_schedule_forms_agree():
      r"brake_torque\[0\] = 600\.0 N\*m .*\[0\.0, 550\.0\] N\*m"),
     (dict(voltage=10.0, brake_torque=np.full(3, 1.0)), r"brake_torque: an array schedule"),
     (dict(voltage=10.0, control_dt=0.00015), (r"control_dt = 0\.00015 s must be a positive "
-                                              r"multiple of dt = 0\.0001 s")),
+                                              r"multiple of dt = 0\.0002 s")),
     (dict(voltage=10.0, record_dt=0.00025), r"record_dt = 0\.00025 s must be a positive multiple"),
     (dict(voltage=10.0, dt=0.0), r"dt = 0\.0 s: must be > 0"),
     (dict(voltage=10.0, dt=math.nan), r"dt = nan s: must be > 0"),

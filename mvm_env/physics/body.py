@@ -9,7 +9,7 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def body(mu_f, mu_b, F_air, M_motor, v_s, m0, m_f, m_b, l_f, l_b, w, g):
+def body(mu_f, mu_b, F_air, M_motor, v_s, wheels_at_rest, m0, m_f, m_b, l_f, l_b, w, g):
     """Returns (a_s, N_f, N_b).
 
     VII:  T_b - T_f - F_air = m0 a_s
@@ -23,8 +23,10 @@ def body(mu_f, mu_b, F_air, M_motor, v_s, m0, m_f, m_b, l_f, l_b, w, g):
     d_mu = mu_b - mu_f
     a_s = (d_mu * c / l + mu_b * m_b * g + mu_f * (m0 + m_f) * g - F_air) / (
         m0 + m_f + m_b - d_mu * m0 * w / l)
-    if v_s <= 0.0 and a_s < 0.0:
-        a_s = 0.0               # at rest the wheels' static friction holds the car (no reversing)
+    if v_s <= 0.0 and (a_s < 0.0 or wheels_at_rest):
+        # at rest the car cannot roll backwards, and with its wheels at rest too their static
+        # friction holds it (against a tail wind); it starts only through a turning wheel
+        a_s = 0.0
     N_b = (m0 * w * a_s + c) / l                         # IX with VII
     N_f = m0 * g - N_b                                   # VIII
     return a_s, N_f, N_b

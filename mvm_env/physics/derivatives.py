@@ -64,7 +64,8 @@ def _rhs(y, V, M_brake, p, tab, dy, o, write_o):
     M_res = friction_torque(omega_motor, tab)
     F_air = air_force(v_s, p[P_CAIR], p[P_V_WIND])
 
-    a_s, N_f, N_b = body(mu_f, mu_b, F_air, M_em, v_s, p[P_M0], p[P_M_F], p[P_M_B],
+    at_rest = omega_f <= 0.0 and omega_b <= 0.0
+    a_s, N_f, N_b = body(mu_f, mu_b, F_air, M_em, v_s, at_rest, p[P_M0], p[P_M_F], p[P_M_B],
                          p[P_L_F], p[P_L_B], p[P_W], g)
     F_nf = N_f + p[P_M_F] * g
     F_nb = N_b + p[P_M_B] * g

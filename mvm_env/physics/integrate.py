@@ -14,10 +14,14 @@ from .layout import (E_STICK, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, P_I12, P_J_
                      P_J_R, P_M0, P_M_B, P_M_F, V_S)
 from .motor import dynamic_inductance
 
-DEFAULT_DT = 1e-4   # [s]; chosen by the convergence study (README, mvm_env.study)
+DEFAULT_DT = 2e-4   # [s] python -m mvm_env.study: 20 s launch within 2e-6 m/s, 4e-6 m of Radau;
+# 6.6x (launch) and 3.4x (braking to rest) below RK4's limit at the front axle's v <= v_eps
 # smallest normal float64: a speed or current decaying towards rest (v_eps slip, L/R decay)
 # would otherwise sit at a subnormal value forever, which makes every later step ~2x slower
 _TINY = 2.2250738585072014e-308
+# below this speed a car whose wheels are both held stops (Karnopp stick band): with the slip
+# floor v_eps the last creep would otherwise decay exponentially and never reach rest
+V_STICK = 1e-3      # [m/s]
 
 
 @njit(cache=True)
@@ -32,6 +36,9 @@ def _project(y, p, tab):
     if y[OMEGA_B] < _TINY:
         removed += 0.5 * (p[P_J_B] + p[P_J_R] * p[P_I12] ** 2) * y[OMEGA_B] ** 2
         y[OMEGA_B] = 0.0
+    if y[OMEGA_F] == 0.0 and y[OMEGA_B] == 0.0 and 0.0 < y[V_S] < V_STICK:
+        removed += 0.5 * (p[P_M0] + p[P_M_F] + p[P_M_B]) * y[V_S] ** 2
+        y[V_S] = 0.0
     if y[I_M] < _TINY:
         removed += 0.5 * dynamic_inductance(0.0, tab) * y[I_M] ** 2
         y[I_M] = 0.0
