@@ -32,6 +32,7 @@ import time
 from collections import Counter
 
 import numpy as np
+from machine import cpu_model
 
 BATCH_BUDGET = 4_000_000   # car-substeps per batch measurement: big N runs a shorter window
 TARGET_RATE = 2e6          # compiled substeps/s on one core
@@ -198,13 +199,7 @@ def _time_scipy(method, p, tab, V, T, rtol, atol, repeats):
 def _machine(parallel_ran):
     import numba
     import scipy
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            m = re.search(r"model name\s*:\s*(.*)", fh.read())
-            cpu = m.group(1).strip() if m else cpu
-    except OSError:
-        pass
+    cpu = cpu_model()
     try:
         layer = numba.threading_layer() if parallel_ran else "(not started)"
     except ValueError:

@@ -35,12 +35,12 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import re
 import statistics
 import time
 import warnings
 
 import numpy as np
+from machine import cpu_model
 
 SEED = 0
 ENV_ID = "mvm_env/Sprint-v0"
@@ -385,13 +385,7 @@ class ThreadRow(Row):
 def _machine():
     import gymnasium
     import numba
-    cpu = platform.processor() or "?"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            m = re.search(r"model name\s*:\s*(.*)", fh.read())
-            cpu = m.group(1).strip() if m else cpu
-    except OSError:
-        pass
+    cpu = cpu_model()
     try:
         layer = numba.threading_layer()
     except ValueError:
