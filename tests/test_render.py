@@ -232,3 +232,26 @@ def test_record_video_writes_our_frames(tmp_path):
     frames = iio.imread(videos[0])
     assert frames.shape == (steps + 1, H, W, 3)     # the reset frame + one per step
     assert not np.array_equal(frames[0], frames[-1])
+
+
+def test_record_video_records_a_race_episode(tmp_path):
+    """RecordVideo on the registered env itself: a short Sprint (20 m) at full voltage."""
+    import imageio.v3 as iio
+
+    import mvm_env  # noqa: F401  (registers the ids)
+
+    env = gym.make("mvm_env/Sprint-v0", render_mode="rgb_array", config={"distance": 20.0})
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda e: True)
+    env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        _, _, terminated, truncated, info = env.step(np.array([1.0, -1.0], dtype=np.float32))
+        done = terminated or truncated
+        steps += 1
+    env.close()
+    assert info["race"]["finished"]
+    videos = sorted((tmp_path / "videos").glob("*.mp4"))
+    assert len(videos) == 1
+    frames = iio.imread(videos[0])
+    assert frames.shape[0] == steps + 1 and frames.shape[3] == 3
+    assert not np.array_equal(frames[1], frames[-1])      # the car moved on screen
