@@ -399,7 +399,20 @@ def _action_array(action) -> np.ndarray:
     return a
 
 
-class MVMRaceEnv(gym.Env):
+class _Configured:
+    """The resolved configuration of an env or vector env (``self._setup``)."""
+
+    @property
+    def config(self) -> dict:
+        """The resolved configuration (a copy)."""
+        return dict(self._setup.config)
+
+    @property
+    def task(self) -> tasks.Task:
+        return self._setup.task
+
+
+class MVMRaceEnv(_Configured, gym.Env):
     """
     ## Description
 
@@ -537,15 +550,7 @@ class MVMRaceEnv(gym.Env):
         self._steps_warned = False
         self._renderer = None
 
-    # --- configuration ---------------------------------------------------------------------
-    @property
-    def config(self) -> dict:
-        """The resolved configuration (a copy)."""
-        return dict(self._setup.config)
-
-    @property
-    def task(self) -> tasks.Task:
-        return self._setup.task
+    # --- configuration: config and task from _Configured ------------------------------------
 
     @property
     def car(self) -> CarParams:

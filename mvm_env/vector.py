@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from . import tasks
-from .env import ResetNeeded, _Cars, _make_renderer, _reset_config, resolve_config
+from .env import ResetNeeded, _Cars, _Configured, _make_renderer, _reset_config, resolve_config
 from .tasks import OBS_HIGH, OBS_LOW, R_CUT, R_E, R_M, R_PARTS, R_T, R_V, R_VS, R_X, REWARD_PARTS
 
 __all__ = ["MVMRaceVectorEnv", "PARALLEL_MIN_ENVS", "seed_list"]
@@ -56,7 +56,7 @@ def _kernel(parallel, num_envs):
                      f"num_envs >= {PARALLEL_MIN_ENVS})")
 
 
-class MVMRaceVectorEnv(VectorEnv):
+class MVMRaceVectorEnv(_Configured, VectorEnv):
     """N independent cars of one config (see the module docstring and ``MVMRaceEnv``).
 
     Args:
@@ -105,14 +105,6 @@ class MVMRaceVectorEnv(VectorEnv):
         if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
             raise ValueError(f"max_episode_steps = {m!r}: must be an integer >= 1")
         return int(m)
-
-    @property
-    def config(self) -> dict:
-        return dict(self._setup.config)
-
-    @property
-    def task(self) -> tasks.Task:
-        return self._setup.task
 
     def reset(self, *, seed=None, options: dict | None = None):
         """Reset every car; seed int s gives env i the seed s + i, or pass a list of seeds."""
