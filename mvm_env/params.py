@@ -268,10 +268,7 @@ class CarParams:
             raise ParameterError(
                 f"body.m_car = {self.body.m_car} kg with m_driver = {self.body.m_driver} kg leaves "
                 f"m0 = {self.m0:.3f} kg for the body after the wheels: must be > 0")
-        N_f, N_b = self.static_normal_loads()
-        for name, N in (("N_f", N_f), ("N_b", N_b)):
-            if N < 0:
-                raise ParameterError(f"{name} = {N:.1f} N at rest: a wheel would lift (check body.l_f, body.l_b)")
+        # with l_f, l_b > 0 no wheel is unloaded at rest; a lift in motion is a PhysicsError
         b = self.body
         # the algebraic loop (a_s, N_b) is solvable only if load transfer stays below this bound
         if 2.0 * self.tyre.c1 * self.m0 * b.w / (b.l_f + b.l_b) >= self.m_total:

@@ -57,8 +57,9 @@ class EnergyAudit:
 class Telemetry:
     """Time series of one run; arrays are attributes named by the paper's symbols."""
 
-    def __init__(self, t, Y, O, params: CarParams):
+    def __init__(self, t, Y, O, params: CarParams, p=None):
         self.params = params
+        self._p = pack(params)[0] if p is None else p     # the kernels' parameter vector
         self.t = t
         self.states = Y
         self.outputs = O
@@ -94,7 +95,7 @@ class Telemetry:
 
     def kinetic_energy(self) -> np.ndarray:
         """Translation of every mass plus rotation of every wheel and the rotor [J]."""
-        p, _ = pack(self.params)
+        p = self._p
         m_tot = p[L.P_M0] + p[L.P_M_F] + p[L.P_M_B]
         J_back = p[L.P_J_B] + p[L.P_J_R] * p[L.P_I12] ** 2
         return 0.5 * (m_tot * self.v ** 2 + p[L.P_J_F] * self.omega_f ** 2
@@ -102,7 +103,7 @@ class Telemetry:
 
     def energy_audit(self, i: int = -1) -> EnergyAudit:
         """Energy balance from the first sample to sample i (default: the end)."""
-        p, _ = pack(self.params)
+        p = self._p
         d = self.states[i] - self.states[0]
         R = {"R_s": p[L.P_R_S], "R_r": p[L.P_R_R], "R_batt": p[L.P_R_BATT],
              "R_wire": p[L.P_R_WIRE]}
@@ -196,7 +197,7 @@ def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = Non
     sub = rec_every // fine
     Y, O = np.ascontiguousarray(Y[::sub]), np.ascontiguousarray(O[::sub])
     t = np.arange(len(Y)) * rec_every * dt
-    tel = Telemetry(t, Y, O, params)
+    tel = Telemetry(t, Y, O, params, p)
     if not np.all(np.isfinite(Y)):
         raise PhysicsError("non-finite state: dt too large for this car? (see the README's "
                            "convergence study)")
