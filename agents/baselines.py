@@ -264,23 +264,30 @@ def _write_dir(cache_dir):
 
 
 def tuned_entry(name, fmt, params=None, config=None, *, cache_dir=None, tune_missing=True,
-                save=True, budget="default") -> dict:
+                save=True, budget="default", retune=False) -> dict:
     """The cached tuning of family ``name`` (tuning and caching it when missing).
 
     Looks in the write folder (cache_dir / $MVM_BASELINE_CACHE) and then in the shipped
-    agents/cache; new tunings are written to the write folder only.
+    agents/cache; new tunings are written to the write folder only. retune: tune again and
+    keep whichever of the cached and the new tuning scores higher.
     """
     cfg = _task_config(fmt, config)
     key = f"{params_hash(params)[:16]}-{_config_key(cfg)}"
     path = cache_path(fmt, _write_dir(cache_dir))
+    cached = None
     for p in dict.fromkeys([path, cache_path(fmt, CACHE_DIR)]):
         entry = _load_cache(p)["entries"].get(key, {})
         if name in entry:
-            return entry[name]
-    if not tune_missing:
+            cached = entry[name]
+            break
+    if cached is not None and not retune:
+        return cached
+    if cached is None and not tune_missing:
         raise KeyError(f"{path}: no tuned {name!r} for this car/config (key {key}); "
                        "run `python -m agents.baselines --format " + fmt + "`")
     res = tune(name, fmt, params, cfg, budget=budget)
+    if cached is not None and cached["return"] >= res["return"]:
+        return cached
     if save:
         data = _load_cache(path)          # re-read: another process may have added entries
         ent = data["entries"].setdefault(key, {})
@@ -342,13 +349,15 @@ def main(argv=None):
     ap.add_argument("--format", default="all", choices=FORMATS + ("all",))
     ap.add_argument("--car", help="car parameter TOML (default: the default car)")
     ap.add_argument("--budget", default="default", choices=list(BUDGETS))
+    ap.add_argument("--retune", action="store_true",
+                    help="tune again; keep the better of the cached and the new tuning")
     a = ap.parse_args(argv)
     from mvm_env import CarParams
 
     params = CarParams.from_toml(a.car) if a.car else None
     for fmt in FORMATS if a.format == "all" else (a.format,):
         for fam in TUNED[fmt]:
-            e = tuned_entry(fam, fmt, params, budget=a.budget)
+            e = tuned_entry(fam, fmt, params, budget=a.budget, retune=a.retune)
             print(f"{fmt:12s} {fam:12s} return {e['return']:.6f}  params "
                   f"{ {k: round(v, 4) for k, v in e['params'].items()} }  race {e['race']}",
                   flush=True)

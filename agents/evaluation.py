@@ -165,7 +165,7 @@ def resolve_policy(spec: str, fmt: str, config: dict | None = None, params=None,
     from pathlib import Path
 
     from .baselines import BASELINES, get_baseline
-    from .policy import SB3Policy, optimum_policy
+    from .policy import load_sb3_policy, optimum_policy
 
     if spec == "optimal":
         return optimum_policy(fmt, config, params)
@@ -178,14 +178,7 @@ def resolve_policy(spec: str, fmt: str, config: dict | None = None, params=None,
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise FileNotFoundError(f"{spec}: not a run folder, and not a policy name{hint} "
                                 f"(names: optimal, {', '.join(BASELINES)})")
-    from .sb3_factory import RunError, format_of, load_run
-
-    model, vecnorm, cfg = load_run(spec, which=which)
-    run_fmt = format_of(cfg["env_id"])
-    if run_fmt != fmt:
-        raise RunError(f"{spec}: trained on {cfg['env_id']} ({run_fmt}), evaluated on {fmt}: "
-                       "incompatible run folder (pass --format " + run_fmt + ")")
-    return SB3Policy.from_vecnormalize(model, vecnorm, name=Path(spec).name)
+    return load_sb3_policy(spec, which=which, fmt=fmt)
 
 
 def optimum_available(fmt: str, params=None) -> bool:

@@ -799,6 +799,17 @@ def load_optimum(fmt, params: CarParams | None = None) -> dict:
     return res
 
 
+def baseline_schedule(fmt, params: CarParams | None = None):
+    """(V, M_brake) per control period of the format's strong tuned baseline (a warm start)."""
+    from .baselines import get_baseline
+    from .evaluation import rollout
+
+    cfg = {"format": fmt} if params is None else {"format": fmt, "car": params}
+    pol = get_baseline("strong", fmt, params, tune_missing=False)
+    tr = rollout(pol, cfg, seeds=[0], record=True)["trace"][0]
+    return np.asarray(tr["V"][1:]), np.asarray(tr["M_brake"][1:])
+
+
 # --- CLI --------------------------------------------------------------------------------------
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m agents.optimal", description=__doc__.split(
@@ -812,11 +823,14 @@ def main(argv=None):
                     help="IPOPT runs of --max-wall each, continuing from the last iterate")
     ap.add_argument("--exact-hessian", action="store_true", help="exact instead of L-BFGS")
     ap.add_argument("--no-jit", action="store_true", help="CasADi VM instead of compiled C")
+    ap.add_argument("--warm-baseline", action="store_true",
+                    help="also start from the strong tuned baseline's schedule")
     a = ap.parse_args(argv)
     params = CarParams.from_toml(a.params) if a.params else None
     for fmt in FORMATS if a.format == "all" else (a.format,):
+        warm = baseline_schedule(fmt, params) if a.warm_baseline else None
         res = solve(fmt, params, control_dt=a.control_dt, grid_check=not a.no_grid_check,
-                    max_wall=a.max_wall, jit=not a.no_jit, rounds=a.rounds,
+                    max_wall=a.max_wall, jit=not a.no_jit, rounds=a.rounds, warm_schedule=warm,
                     hessian="exact" if a.exact_hessian else "limited-memory")
         print(json.dumps({k: res[k] for k in ("format", "J_star", "race",
                                                  "improvement_vs_full_voltage")}, indent=1))

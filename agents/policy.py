@@ -193,9 +193,26 @@ class SB3Policy(BasePolicy):
         return np.clip(np.asarray(a, dtype=np.float32).reshape(len(obs), ACTION_DIM), -1, 1)
 
 
-def load_sb3_policy(run_dir, which: str = "best", device: str = "cpu") -> SB3Policy:
-    """SB3Policy from a run folder (agents.sb3_factory layout); which: best, final, or a path."""
-    from .sb3_factory import load_run
+def load_sb3_policy(run_dir, which: str = "best", device: str = "cpu", fmt: str | None = None):
+    """The Policy of a run folder (agents.sb3_factory layout); which: best, final, or a path.
 
-    model, vecnorm, _cfg = load_run(Path(run_dir), which=which, device=device)
-    return SB3Policy.from_vecnormalize(model, vecnorm, name=Path(run_dir).name)
+    A residual run (agents.residual) gives base + scale * agent. fmt: if given, the run must
+    have been trained on that format.
+    """
+    from .sb3_factory import RunError, format_of, load_run
+
+    model, vecnorm, cfg = load_run(Path(run_dir), which=which, device=device)
+    run_fmt = format_of(cfg["env_id"])
+    if fmt is not None and run_fmt != fmt:
+        raise RunError(f"{run_dir}: trained on {cfg['env_id']} ({run_fmt}), evaluated on {fmt}: "
+                       "incompatible run folder (pass --format " + run_fmt + ")")
+    name = Path(run_dir).name
+    agent = SB3Policy.from_vecnormalize(model, vecnorm, name=name)
+    if not cfg.get("residual"):
+        return agent
+    from .residual import ResidualPolicy, base_policy
+
+    env_cfg = {k: v for k, v in (cfg.get("env_config") or {}).items()
+               if k not in ("randomize", "randomize_ranges")}
+    spec = cfg["residual"]
+    return ResidualPolicy(base_policy(spec, run_fmt, env_cfg), agent, spec["scale"], name=name)

@@ -37,9 +37,10 @@ from pathlib import Path
 import numpy as np
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
-ALGOS = ("ppo", "sac", "td3", "tqc")
+ALGOS = ("ppo", "sac", "td3", "tqc", "ars")
 ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "noise_type", "noise_std",
-            "eval_freq", "checkpoint_freq", "n_eval_episodes", "initial_action")
+            "eval_freq", "checkpoint_freq", "n_eval_episodes", "initial_action", "residual",
+            "residual_scale", "initial_log_std")
 
 
 class RunError(ValueError):
@@ -82,12 +83,13 @@ def _algo_class(algo: str):
         close = difflib.get_close_matches(algo, ALGOS, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         raise ValueError(f"algo = {algo!r}: unknown{hint} (valid: {', '.join(ALGOS)})")
-    if algo == "tqc":
+    if algo in ("tqc", "ars"):
         try:
-            from sb3_contrib import TQC
+            import sb3_contrib
         except ImportError:
-            raise ImportError("algo 'tqc' needs sb3-contrib: pip install sb3-contrib") from None
-        return TQC
+            raise ImportError(f"algo {algo!r} needs sb3-contrib: pip install sb3-contrib") \
+                from None
+        return getattr(sb3_contrib, algo.upper())
     import stable_baselines3 as sb3
 
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
@@ -185,14 +187,21 @@ def split_hyperparams(algo, hp: dict, n_actions: int = 2):
 
 
 # --- envs ------------------------------------------------------------------------------------
-def make_envs(env_id, n_envs, config=None, seed=0, normalize=None, training=True):
-    """VecMonitor(MVMRaceSB3VecEnv), wrapped in VecNormalize if normalize is a kwargs dict."""
+def make_envs(env_id, n_envs, config=None, seed=0, normalize=None, training=True,
+              residual=None):
+    """VecMonitor(MVMRaceSB3VecEnv), in a ResidualVecEnv if residual is a spec
+    (agents.residual), then in VecNormalize if normalize is a kwargs dict."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     from .sb3_vec_env import make_sb3_vec_env
 
     cfg = {k: v for k, v in dict(config or {}).items() if k != "format"}
     venv = make_sb3_vec_env(resolve_env_id(env_id), n_envs=n_envs, config=cfg, seed=seed)
+    if residual is not None:
+        from .residual import ResidualVecEnv, base_policy
+
+        venv = ResidualVecEnv(venv, base_policy(residual, format_of(env_id), cfg),
+                              residual["scale"])
     if normalize is not None:
         kw = dict(normalize)
         if not training:
@@ -355,12 +364,22 @@ def _callbacks(run_dir, eval_env, venv, zoo, n_envs, n_timesteps, verbose):
                 venv.save(str(run_dir / "vecnormalize_best.pkl"))
             return True
 
+    class LearnedEvalCallback(EvalCallback):
+        """EvalCallback that starts once learning has: before an off-policy algorithm's
+        learning_starts the policy is its initial one (in a residual run: the base driver
+        itself), which must not become the run's "best model"."""
+
+        def _on_step(self):
+            if self.model.num_timesteps <= getattr(self.model, "learning_starts", 0):
+                return True
+            return super()._on_step()
+
     eval_freq = int(zoo.get("eval_freq", max(n_timesteps // 20, 2000)))
     ck_freq = int(zoo.get("checkpoint_freq", max(n_timesteps // 10, 5000)))
-    ev = EvalCallback(eval_env, n_eval_episodes=int(zoo.get("n_eval_episodes", 1)),
-                      eval_freq=max(eval_freq // n_envs, 1), log_path=str(run_dir),
-                      best_model_save_path=str(run_dir), deterministic=True, verbose=verbose,
-                      callback_on_new_best=SaveVecNormalizeOnBest())
+    ev = LearnedEvalCallback(eval_env, n_eval_episodes=int(zoo.get("n_eval_episodes", 1)),
+                             eval_freq=max(eval_freq // n_envs, 1), log_path=str(run_dir),
+                             best_model_save_path=str(run_dir), deterministic=True,
+                             verbose=verbose, callback_on_new_best=SaveVecNormalizeOnBest())
     ck = CheckpointCallback(save_freq=max(ck_freq // n_envs, 1),
                             save_path=str(run_dir / "checkpoints"), name_prefix="rl_model",
                             save_vecnormalize=True, verbose=verbose)
@@ -390,6 +409,7 @@ def train(algo="ppo", env_id="mvm_env/Sprint-v0", *, out="logs", timesteps=None,
                            "(train without --resume first)")
         saved = read_config(run_dir)
         hp, seed, config = saved["hyperparams"], saved["seed"], saved.get("env_config") or {}
+        residual = saved.get("residual")
         if timesteps is not None:
             hp["n_timesteps"] = int(timesteps)
     else:
@@ -409,16 +429,22 @@ def train(algo="ppo", env_id="mvm_env/Sprint-v0", *, out="logs", timesteps=None,
     import yaml
 
     if not resume:
+        from .residual import residual_spec
+
+        residual = residual_spec(zoo.get("residual"), zoo.get("residual_scale", 0.2),
+                                 format_of(env_id), config)
         cfg = {"algo": algo, "env_id": env_id, "format": format_of(env_id), "seed": int(seed),
-               "hyperparams": hp, "normalize": norm is not None,
+               "hyperparams": hp, "normalize": norm is not None, "residual": residual,
                "env_config": {k: (str(v) if k == "car" else v) for k, v in config.items()},
                "n_timesteps": n_timesteps, "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
         (run_dir / "config.yml").write_text(yaml.safe_dump(_plain(cfg), sort_keys=False))
     (run_dir / "command.txt").open("a").write(
         (command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
 
-    venv = make_envs(env_id, n, config, seed=seed, normalize=norm, training=True)
-    eval_env = make_envs(env_id, 1, config, seed=seed + 10_000, normalize=norm, training=False)
+    venv = make_envs(env_id, n, config, seed=seed, normalize=norm, training=True,
+                     residual=residual)
+    eval_env = make_envs(env_id, 1, config, seed=seed + 10_000, normalize=norm, training=False,
+                         residual=residual)
     if resume:
         mpath, vpath, steps = ck
         if norm is not None:
@@ -437,7 +463,8 @@ def train(algo="ppo", env_id="mvm_env/Sprint-v0", *, out="logs", timesteps=None,
         model = cls(policy, venv, seed=seed, device=device, verbose=verbose,
                     tensorboard_log=str(run_dir / "tb"), **kwargs)
         if zoo.get("initial_action") is not None:
-            set_initial_action(model, zoo["initial_action"])
+            set_initial_action(model, zoo["initial_action"], exact=residual is not None,
+                               log_std=zoo.get("initial_log_std"))
         remaining = n_timesteps
     cbs = _callbacks(run_dir, eval_env, venv, zoo, n, n_timesteps, verbose)
     if progress_bar is None:
@@ -457,13 +484,17 @@ def train(algo="ppo", env_id="mvm_env/Sprint-v0", *, out="logs", timesteps=None,
     return run_dir
 
 
-def set_initial_action(model, action) -> None:
+def set_initial_action(model, action, exact: bool = False, log_std=None) -> None:
     """Start the deterministic policy at ``action`` (in [-1, 1]^2) by the output layer's bias.
 
     A fresh network outputs ~0 for every observation: half voltage and *half braking torque*
     (275 N m), a car that barely moves, so the first tens of thousands of steps only learn to
     release the brake. Starting at e.g. (0.8, -1) -- brisk, brake off -- is a prior, not a
     solution: the weights are untouched and the policy still learns everything else.
+    exact: also zero the output layer's weights, so the policy starts at ``action`` for every
+    observation (residual runs: the car then drives exactly the base driver). log_std: SAC /
+    TQC only, the starting log standard deviation of the (pre-tanh) exploration noise for
+    every observation (SB3 starts at ~0, i.e. std 1; PPO has log_std_init instead).
     """
     import torch
 
@@ -472,13 +503,18 @@ def set_initial_action(model, action) -> None:
     with torch.no_grad():
         if hasattr(pol, "action_net"):                    # PPO / A2C: Gaussian mean, clipped
             pol.action_net.bias.copy_(torch.as_tensor(a, dtype=torch.float32))
+            if exact:
+                pol.action_net.weight.zero_()
         elif hasattr(pol, "actor") and hasattr(pol.actor, "mu"):   # SAC / TQC / TD3
             mu = pol.actor.mu
             layer = ([m for m in mu if isinstance(m, torch.nn.Linear)][-1]
                      if isinstance(mu, torch.nn.Sequential) else mu)   # TD3: an MLP + tanh
             squashed = np.arctanh(np.clip(a, -0.95, 0.95))   # the output is tanh(mu)
-            layer.weight.mul_(0.1)     # PyTorch's default init is not small, PPO's (0.01) is
+            layer.weight.mul_(0.0 if exact else 0.1)   # PyTorch's default init is not small
             layer.bias.copy_(torch.as_tensor(squashed, dtype=torch.float32))
+            if log_std is not None and hasattr(pol.actor, "log_std"):
+                pol.actor.log_std.weight.zero_()
+                pol.actor.log_std.bias.fill_(float(log_std))
             if hasattr(pol, "actor_target"):
                 pol.actor_target.load_state_dict(pol.actor.state_dict())
         else:

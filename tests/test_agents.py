@@ -94,6 +94,25 @@ def test_tuning_caches_by_car_hash(tmp_path):
                       cache_dir=tmp_path, tune_missing=False)
 
 
+def test_retune_keeps_the_better_of_cached_and_new(tmp_path):
+    e1 = B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path, budget="smoke")
+    path = tmp_path / "baselines_Sprint.json"
+    data = json.loads(path.read_text())
+    (key, ent), = data["entries"].items()
+    ent["constant"] = dict(e1, params={"u": 0.0}, **{"return": e1["return"] + 1.0})
+    path.write_text(json.dumps(data))
+    kept = B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
+                         budget="smoke", retune=True)
+    assert kept["params"]["u"] == 0.0          # the cached one scores "higher": kept
+    ent["constant"] = dict(e1, params={"u": 0.0}, **{"return": e1["return"] - 1.0})
+    path.write_text(json.dumps(data))
+    new = B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
+                        budget="smoke", retune=True)
+    assert new["params"]["u"] == pytest.approx(1.0) and new["return"] == e1["return"]
+    assert B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
+                         tune_missing=False) == new       # and written back
+
+
 def test_de_tuner_improves_on_its_start(tmp_path):
     from agents.tuning import de_tune
 

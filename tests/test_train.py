@@ -20,8 +20,9 @@ def _baseline_cache(tmp_path, monkeypatch):
     """New tunings go to a temporary folder, never into the shipped agents/cache."""
     monkeypatch.setenv("MVM_BASELINE_CACHE", str(tmp_path / "baseline_cache"))
 SHORT = {"distance": 20.0, "time_limit": 6.0}   # episodes of <= 60 steps
-TINY = {"ppo": {"n_steps": 32, "batch_size": 32, "n_epochs": 1},
-        "sac": {"learning_starts": 32, "batch_size": 32, "buffer_size": 1000},
+# plain RL here (the YAML default is residual on the strong baseline: tests/test_residual.py)
+TINY = {"ppo": {"n_steps": 32, "batch_size": 32, "n_epochs": 1, "residual": None},
+        "sac": {"learning_starts": 32, "batch_size": 32, "buffer_size": 1000, "residual": None},
         "td3": {"learning_starts": 32, "batch_size": 32, "buffer_size": 1000}}
 
 
@@ -173,3 +174,6 @@ def test_initial_action_sets_the_starting_policy(algo):
     a, _ = model.predict(obs, deterministic=True)
     tol = 0.02 if algo == "ppo" else 0.15      # off-policy: tanh(0.95-clipped) plus 0.1 x weights
     np.testing.assert_allclose(a, np.tile([0.8, -1.0], (4, 1)), atol=tol)
+    F.set_initial_action(model, [0.0, 0.0], exact=True)   # residual runs: exactly no correction
+    a, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a, np.zeros((4, 2), np.float32))

@@ -1,21 +1,32 @@
 # SAC hyperparameters per env id (RL Baselines3 Zoo format).
-# One gradient step per vector step of n_envs transitions keeps the CPU cost per
-# transition down (the simulator is cheap, the update is not).
+#
+# Residual RL on the strong tuned baseline, as in ppo.yml (agents.residual), with the same
+# start (no voltage correction, the brake correction clipped away) and the same small
+# exploration noise: initial_log_std -4.6 (SB3's SAC starts at std 1 before the tanh) and a
+# target entropy of -7 (about that std in both dimensions). One gradient step per vector
+# step of n_envs transitions keeps the CPU cost per transition down (the simulator is cheap,
+# the update is not). ent_coef starts at 1e-3: with auto_1.0 the entropy bonus outweighs
+# rewards of ~1e-3 per step. Plain RL: `--hyperparams residual=None initial_action=[0.8,-1.0]
+# initial_log_std=None target_entropy=auto`.
 default: &sac_default
-  n_envs: 4
-  n_timesteps: !!float 1e5
+  n_envs: 8
+  n_timesteps: !!float 6e4
   policy: MlpPolicy
-  initial_action: [0.8, -1.0]   # brisk, brake off (agents.sb3_factory.set_initial_action)
+  residual: strong
+  residual_scale: [0.2, 0.02]
+  initial_action: [0.0, -1.0]
+  initial_log_std: -4.6
+  target_entropy: -7.0
   normalize: "{'norm_obs': True, 'norm_reward': False}"
-  learning_rate: !!float 1e-3
+  learning_rate: !!float 1e-4
   buffer_size: 300000
   batch_size: 256
-  learning_starts: 2000
+  learning_starts: 5000
   gamma: 0.999
-  tau: 0.01
+  tau: 0.005
   train_freq: 1
   gradient_steps: 1
-  ent_coef: auto_0.001   # initial 1e-3: the entropy bonus of auto_1.0 outweighs rewards of ~1e-3 per step and pays for not finishing
+  ent_coef: auto_0.001
   policy_kwargs: "dict(net_arch=[64, 64])"
 
 mvm_env/Sprint-v0:
@@ -23,14 +34,11 @@ mvm_env/Sprint-v0:
 
 mvm_env/TimeTrial-v0:
   <<: *sac_default
-  n_timesteps: !!float 2e5
 
 mvm_env/EnergyBudget-v0:
   <<: *sac_default
-  initial_action: [-0.2, -1.0]
-  n_timesteps: !!float 3e5
+  gamma: 0.9995
 
 mvm_env/Eco-v0:
   <<: *sac_default
-  initial_action: [-0.2, -1.0]
-  n_timesteps: !!float 3e5
+  gamma: 0.9995

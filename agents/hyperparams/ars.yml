@@ -1,0 +1,38 @@
+# ARS (Augmented Random Search, Mania et al. 2018; sb3-contrib) per env id (Zoo format).
+#
+# Residual RL on the strong tuned baseline (agents.residual), voltage only (the brake is
+# never worth a correction in these races: benchmarks/rl_sensitivity.py). ARS needs no
+# critic and no action noise: it compares antithetic parameter perturbations by their
+# deterministic episode returns and scales its step by their spread, so differences of 1e-5
+# of the return count as much as large ones. A linear policy (with bias) on the normalised
+# observation, starting at zero: the car drives exactly the base.
+default: &ars_default
+  n_envs: 1
+  n_timesteps: !!float 3e5
+  policy: LinearPolicy
+  policy_kwargs: "dict(with_bias=True)"
+  residual: strong
+  residual_scale: [0.2, 0.0]
+  normalize: "{'norm_obs': True, 'norm_reward': False}"
+  n_delta: 16
+  n_top: 8
+  learning_rate: 0.002
+  delta_std: 0.003
+  zero_policy: true
+
+mvm_env/Sprint-v0:
+  <<: *ars_default
+
+mvm_env/TimeTrial-v0:
+  <<: *ars_default
+  n_timesteps: !!float 6e5
+
+mvm_env/EnergyBudget-v0:   # 1200-step episodes: 8 directions per update keep it affordable
+  <<: *ars_default
+  n_timesteps: !!float 6e5
+  n_delta: 8
+
+mvm_env/Eco-v0:            # 1440-step episodes, as EnergyBudget
+  <<: *ars_default
+  n_timesteps: !!float 6e5
+  n_delta: 8

@@ -1,0 +1,114 @@
+"""Residual RL: the agent learns a bounded correction to a tuned baseline driver.
+
+    env action = clip(base(obs) + scale * agent action, -1, 1)
+
+The races are decided by very little: on Sprint the tuned traction launch is 0.106 s faster
+than full voltage and 0.010 s slower than the reference optimum, which is below what a policy
+learned from scratch resolves in 10^5-10^6 steps (README). Starting from the baseline and
+learning only the correction (residual policy learning, Silver et al. 2018; Johannink et al.
+2019) keeps the search where the good policies are. With the agent's output at 0 the car
+drives exactly the baseline, so training starts from the baseline's score.
+
+Hyperparameter keys (YAML or ``--hyperparams``): ``residual`` a baseline name (``strong``,
+``traction``, ``pulse_glide``, ``constant``, ``full``) or null for plain RL, and
+``residual_scale`` (scalar or [voltage, brake], in action units). The run's config.yml keeps
+the base's family and its tuned parameters, so a run folder drives the same car later even
+if the baseline cache is re-tuned.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from .policy import BasePolicy, ConstantPolicy, ObsDecoder
+
+
+def _scale_vector(scale) -> np.ndarray:
+    s = np.asarray(scale, dtype=np.float64)
+    if s.ndim > 1 or s.size not in (1, 2):
+        s = np.full(2, np.nan)
+    s = np.broadcast_to(s, (2,)).copy()
+    if not np.all(np.isfinite(s)) or np.any(s < 0.0) or np.any(s > 2.0) or not s.any():
+        raise ValueError(f"residual_scale = {scale!r}: must be one number or [voltage, brake] "
+                         "in [0, 2] action units, not all 0 (0: no correction of that one)")
+    return s
+
+
+def residual_spec(name, scale, fmt, config=None) -> dict | None:
+    """The config.yml entry of a residual run: base family, its parameters, scale."""
+    if name in (None, False, "none", "None", "null"):
+        return None
+    from .baselines import get_baseline
+
+    base = get_baseline(str(name), fmt, config=config, params=_car(config))
+    tuned = getattr(base, "tuned", None)
+    return {"base": base.name, "params": dict(tuned["params"]) if tuned else {},
+            "scale": [float(x) for x in _scale_vector(scale)]}
+
+
+def _car(config):
+    car = (config or {}).get("car")
+    if car is None:
+        return None
+    from mvm_env import CarParams
+
+    return car if isinstance(car, CarParams) else CarParams.from_toml(car)
+
+
+def base_policy(spec: dict, fmt: str, config=None) -> BasePolicy:
+    """The base driver of a residual spec (from its stored parameters, not the cache)."""
+    from .baselines import _build
+
+    name = spec["base"]
+    if name in ("idle", "full"):
+        return ConstantPolicy(1.0 if name == "full" else -1.0, -1.0, name=name)
+    cfg = {k: v for k, v in dict(config or {}).items() if k != "format"}
+    cfg["format"] = fmt
+    return _build(name, dict(spec["params"]), ObsDecoder(cfg))
+
+
+def combine(base_action, residual_action, scale) -> np.ndarray:
+    return np.clip(np.asarray(base_action, dtype=np.float64)
+                   + np.asarray(scale) * np.clip(residual_action, -1.0, 1.0), -1.0, 1.0)
+
+
+class ResidualVecEnv(VecEnvWrapper):
+    """SB3 VecEnv wrapper: the agent's action is a correction to ``base`` (raw observations)."""
+
+    def __init__(self, venv, base: BasePolicy, scale):
+        super().__init__(venv)
+        self.base = base
+        self.scale = _scale_vector(scale)
+        self._obs = None
+
+    def reset(self):
+        self._obs = self.venv.reset()
+        return self._obs
+
+    def step_async(self, actions):
+        if self._obs is None:
+            raise RuntimeError("ResidualVecEnv: reset() before step()")
+        a = combine(self.base(self._obs), actions, self.scale).astype(np.float32)
+        self.venv.step_async(a)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self._obs = obs      # after an autoreset: already the new episode's first obs
+        return obs, rewards, dones, infos
+
+
+class ResidualPolicy(BasePolicy):
+    """base(obs) + scale * agent(obs), as the Policy interface (evaluate.py, rollouts)."""
+
+    def __init__(self, base: BasePolicy, agent: BasePolicy, scale, name=None):
+        self.base, self.agent = base, agent
+        self.scale = _scale_vector(scale)
+        self.name = name or f"{agent.name}+{base.name}"
+
+    def act(self, obs):
+        return combine(self.base.act(obs), self.agent.act(obs), self.scale).astype(np.float32)
+
+    def reset(self):
+        self.base.reset()
+        self.agent.reset()

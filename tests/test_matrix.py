@@ -1,0 +1,28 @@
+"""agents.matrix: which runs it trains, resumes or restarts, and what it reads back."""
+
+from agents import matrix as X
+
+
+def test_commands_train_resume_or_restart(tmp_path):
+    run = X.run_folder(tmp_path, 1, "ppo", "Eco")
+    cmd = X._command(tmp_path, 1, "ppo", "Eco", ["--timesteps", "10"])
+    assert "--resume" not in cmd and cmd[-2:] == ["--timesteps", "10"]
+    assert cmd[cmd.index("--out") + 1] == str(tmp_path / "seed1")
+    run.mkdir(parents=True)                  # died before its first checkpoint: restart
+    assert "--resume" not in X._command(tmp_path, 1, "ppo", "Eco", [])
+    assert not run.exists()
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "rl_model_64_steps.zip").write_bytes(b"PK")
+    assert "--resume" in X._command(tmp_path, 1, "ppo", "Eco", [])
+    assert not X._finished(run, "Eco")
+    (run / "Eco-v0.zip").write_bytes(b"PK")
+    assert X._finished(run, "Eco")
+
+
+def test_train_stats_sum_the_wall_time_of_resumed_runs(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    (a / "train_time.txt").write_text("1000 30.0\n2000 30.0\n")   # resumed once
+    (b / "train_time.txt").write_text("2000 90.0\n")
+    assert X._train_stats([a, b], "Sprint") == (2000, 75.0)
