@@ -1,6 +1,7 @@
 """Train an SB3 agent on a race format, then evaluate it against the baselines and the optimum.
 
-    python train.py                                   # PPO on Sprint, default car (~10 min)
+    python train.py                                   # ARS on Sprint, default car (a few min)
+    python train.py --algo ppo                        # PPO (or sac, td3, tqc)
     python train.py --format Eco --algo sac --seed 1 --timesteps 300000
     python train.py --hyperparams learning_rate=1e-4 n_steps=512 --n-envs 16
     python train.py --car mycar.toml --out logs
@@ -23,7 +24,8 @@ def build_parser():
                                  epilog=__doc__.split("\n\n", 1)[1])
     ap.add_argument("--env", "--format", dest="env", default="mvm_env/Sprint-v0",
                     help="env id or format: Sprint, TimeTrial, EnergyBudget, Eco")
-    ap.add_argument("--algo", default="ppo", help="ppo, sac, td3 or tqc (sb3-contrib)")
+    ap.add_argument("--algo", default="ars",
+                    help="ars (default), ppo, sac, td3 or tqc (ars, tqc: sb3-contrib)")
     ap.add_argument("--timesteps", type=int, default=None, help="total env steps (YAML default)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-envs", type=int, default=None, help="parallel cars (YAML default)")

@@ -92,16 +92,20 @@ def tables(out, algos, formats, seeds) -> str:
         specs = ["full", "constant", "strong"]
         if optimum_available(fmt):
             specs.append("optimal")
-        notes = []
+        notes, labels = [], {}
         for a in algos:
             runs = [run_folder(out, s, a, fmt) for s in seeds]
             runs = [r for r in runs if (r / "config.yml").exists()]
             if runs:
-                specs.append(str(Path(out) / "seed*" / a / f"{fmt}-v0_1"))
+                spec = str(Path(out) / "seed*" / a / f"{fmt}-v0_1")
+                specs.append(spec)
+                labels[spec] = f"{a.upper()} residual, {len(runs)} seeds"
                 steps, wall = _train_stats(runs, fmt)
                 notes.append(f"{a.upper()}: {len(runs)} seeds, {steps:.0f} steps each, "
                              f"{wall / 60:.1f} min training wall time per run")
         res = evaluate_specs(specs, fmt, {}, record=False)
+        for row in res["rows"]:
+            row["policy"] = labels.get(row["policy"], row["policy"])
         parts.append(f"### {fmt}\n\n{format_table(res)}\n\n" + "; ".join(notes) + "\n")
     return "\n".join(parts)
 

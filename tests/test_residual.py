@@ -122,3 +122,5 @@ def test_ars_smoke_training_starts_at_the_base(tmp_path):
     pol = load_sb3_policy(run, which="final")
     obs = np.random.default_rng(0).uniform(0, 1, (3, 13)).astype(np.float32)
     np.testing.assert_array_equal(pol(obs)[:, 1], -1.0)   # no brake correction at all
+    run2 = F.train("ars", "Sprint", out=tmp_path, timesteps=600, resume=True)
+    assert run2 == run and F.load_run(run, which="final")[0].num_timesteps >= 600
