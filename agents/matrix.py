@@ -1,6 +1,6 @@
 """The README's RL results: train every (algorithm, format, seed), then one table per format.
 
-    python -m agents.matrix                                  # PPO + SAC, 4 formats, seeds 0-2
+    python -m agents.matrix                            # PPO, SAC, ARS; 4 formats; seeds 0-2
     python -m agents.matrix --algos ppo --formats Sprint --seeds 0 1 2 --jobs 2
     python -m agents.matrix --table-only                     # re-evaluate existing runs
 
@@ -113,7 +113,7 @@ def tables(out, algos, formats, seeds) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m agents.matrix", description=__doc__.split(
         "\n\n")[0])
-    ap.add_argument("--algos", nargs="+", default=["ppo", "sac"])
+    ap.add_argument("--algos", nargs="+", default=["ppo", "sac", "ars"])
     ap.add_argument("--formats", nargs="+", default=list(FORMATS), choices=FORMATS)
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--jobs", type=int, default=2, help="trainings at once (2 cores: 2)")
