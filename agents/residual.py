@@ -41,7 +41,10 @@ def residual_spec(name, scale, fmt, config=None) -> dict | None:
         return None
     from .baselines import get_baseline
 
-    base = get_baseline(str(name), fmt, config=config, params=_car(config))
+    try:
+        base = get_baseline(str(name), fmt, config=config, params=_car(config))
+    except ValueError as e:
+        raise ValueError(f"residual: {e}") from None
     tuned = getattr(base, "tuned", None)
     return {"base": base.name, "params": dict(tuned["params"]) if tuned else {},
             "scale": [float(x) for x in _scale_vector(scale)]}

@@ -59,6 +59,11 @@ def test_bad_residual_scale_names_the_value(scale):
         residual_spec("full", scale, "Sprint")
 
 
+def test_unknown_residual_base_is_named():
+    with pytest.raises(ValueError, match="residual: baseline = 'tracton'.*did you mean"):
+        residual_spec("tracton", 0.2, "Sprint")
+
+
 def test_residual_spec_keeps_the_tuned_parameters():
     spec = residual_spec("strong", 0.1, "Sprint")
     assert spec["base"] == "traction" and set(spec["params"]) == {"V0", "k", "g"}

@@ -32,7 +32,8 @@ mvm_env/EnergyBudget-v0:   # 1200-step episodes: 8 directions per update keep it
   n_timesteps: !!float 6e5
   n_delta: 8
 
-mvm_env/Eco-v0:            # 1440-step episodes, as EnergyBudget
+mvm_env/Eco-v0:   # a smoother race than the launch ones: larger perturbations and steps
   <<: *ars_default
-  n_timesteps: !!float 6e5
-  n_delta: 8
+  n_timesteps: !!float 1e6
+  delta_std: 0.01
+  learning_rate: 0.005
