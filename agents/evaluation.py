@@ -226,10 +226,9 @@ def evaluate_specs(specs, fmt: str, config: dict | None = None, n_episodes: int 
     """
     config = dict(config or {}, format=fmt)
     if params is None and config.get("car") is not None:
-        from mvm_env import CarParams
+        from mvm_env.env import car_params
 
-        car = config["car"]
-        params = car if isinstance(car, CarParams) else CarParams.from_toml(car)
+        params = car_params(config["car"])
     if params is not None:
         config["car"] = params
     seeds = list(range(seed, seed + n_episodes))

@@ -39,24 +39,18 @@ def residual_spec(name, scale, fmt, config=None) -> dict | None:
     """The config.yml entry of a residual run: base family, its parameters, scale."""
     if name in (None, False, "none", "None", "null"):
         return None
+    from mvm_env.env import car_params
+
     from .baselines import get_baseline
 
     try:
-        base = get_baseline(str(name), fmt, config=config, params=_car(config))
+        base = get_baseline(str(name), fmt, config=config,
+                            params=car_params((config or {}).get("car")))
     except ValueError as e:
         raise ValueError(f"residual: {e}") from None
     tuned = getattr(base, "tuned", None)
     return {"base": base.name, "params": dict(tuned["params"]) if tuned else {},
             "scale": [float(x) for x in _scale_vector(scale)]}
-
-
-def _car(config):
-    car = (config or {}).get("car")
-    if car is None:
-        return None
-    from mvm_env import CarParams
-
-    return car if isinstance(car, CarParams) else CarParams.from_toml(car)
 
 
 def base_policy(spec: dict, fmt: str, config=None) -> BasePolicy:

@@ -47,7 +47,7 @@ from .tasks import (
 )
 
 __all__ = ["MVMRaceEnv", "OBS_NAMES", "OBS_UNITS", "ACTION_NAMES", "RANDOMIZE_RANGES",
-           "ResetNeeded", "decode_obs", "default_config", "obs_scales"]
+           "ResetNeeded", "car_params", "decode_obs", "default_config", "obs_scales"]
 
 ACTION_NAMES = ("voltage", "brake")
 
@@ -155,16 +155,7 @@ def resolve_config(config: dict | None = None, race_format: str | None = None) -
     n_sub = max(1, math.ceil(cdt / dt_req - 1e-9))
     dt = cdt / n_sub
 
-    car = cfg["car"]
-    if car is None:
-        params = CarParams()
-    elif isinstance(car, CarParams):
-        params = car
-    elif isinstance(car, (str, Path)):
-        params = CarParams.from_toml(car)
-    else:
-        raise ValueError(f"config['car'] = {car!r}: must be a CarParams, a path to a TOML car "
-                         "file, or None (the default car)")
+    params = car_params(cfg["car"])
 
     if not isinstance(cfg["randomize"], (bool, np.bool_)):
         raise ValueError(f"config['randomize'] = {cfg['randomize']!r}: must be True or False")
@@ -216,6 +207,18 @@ def resolve_config(config: dict | None = None, race_format: str | None = None) -
     cfg["reward_weights"] = dict(cfg["reward_weights"])
     return _Setup(cfg, fmt.name, task, params, p, tab, dt, n_sub, max(1, n_sub // 100),
                   ranges, task.n_limit + 10)
+
+
+def car_params(car) -> CarParams:
+    """config["car"] -> CarParams: a CarParams, a path to a TOML car file, or None (default)."""
+    if car is None:
+        return CarParams()
+    if isinstance(car, CarParams):
+        return car
+    if isinstance(car, (str, Path)):
+        return CarParams.from_toml(car)
+    raise ValueError(f"config['car'] = {car!r}: must be a CarParams, a path to a TOML car "
+                     "file, or None (the default car)")
 
 
 def obs_scales(config: dict | None = None, params: CarParams | None = None) -> np.ndarray:
