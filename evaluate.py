@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     from agents.evaluation import (evaluate_specs, expand_spec, format_table, is_run_spec,
                                    run_env_config, run_format, save_results)
-    from agents.sb3_factory import RunError, format_of
+    from agents.sb3_factory import CLI_ERRORS, format_of
 
     try:
         params = None
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
         print(format_table(res))
         print("\nfiles: " + ", ".join(str(p) for p in files.values()))
         return 0
-    except (RunError, FileNotFoundError, ValueError, KeyError, ImportError) as e:
+    except CLI_ERRORS as e:
         print(f"evaluate.py: error: {e}", file=sys.stderr)
         return 2
 

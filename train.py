@@ -43,7 +43,8 @@ def build_parser():
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
-    from agents.sb3_factory import RunError, format_of, parse_overrides, resolve_env_id, train
+    from agents.sb3_factory import (CLI_ERRORS, format_of, parse_overrides, resolve_env_id,
+                                    train)
 
     try:
         env_id = resolve_env_id(a.env)
@@ -75,7 +76,7 @@ def main(argv=None) -> int:
         print(format_table(res))
         print(f"\ntraining wall time {wall:.0f} s; files in {run / 'eval'}")
         return 0
-    except (RunError, FileNotFoundError, ValueError, KeyError, ImportError) as e:
+    except CLI_ERRORS as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
 

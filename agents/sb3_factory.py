@@ -47,6 +47,10 @@ class RunError(ValueError):
     """A run folder or model file is missing, corrupt or incompatible (the message names it)."""
 
 
+#: what train.py / evaluate.py report as a one-line error (exit 2) rather than a traceback
+CLI_ERRORS = (RunError, FileNotFoundError, ValueError, KeyError, ImportError)
+
+
 # --- env ids ---------------------------------------------------------------------------------
 def env_ids():
     from mvm_env import ENV_IDS
