@@ -314,21 +314,17 @@ def _profile(p, tab, V, dt, n):
             return acc
         return loop
 
-    @njit
-    def loop_atan(q, reps):
-        acc = 0.0
-        for _ in range(reps):
-            for k in range(q.shape[0]):
-                acc += math.atan(q[k] + 1e-30 * acc)       # dependent: latency, not throughput
-        return acc
+    def dependent_loop(fn):
+        @njit
+        def loop(q, reps):
+            acc = 0.0
+            for _ in range(reps):
+                for k in range(q.shape[0]):
+                    acc += fn(q[k] + 1e-30 * acc)       # dependent: latency, not throughput
+            return acc
+        return loop
 
-    @njit
-    def loop_sin(q, reps):
-        acc = 0.0
-        for _ in range(reps):
-            for k in range(q.shape[0]):
-                acc += math.sin(q[k] + 1e-30 * acc)
-        return acc
+    loop_atan, loop_sin = dependent_loop(math.atan), dependent_loop(math.sin)
 
     def advance(n_steps):
         rk4_advance(np.zeros(N_STATE), V, 0.0, p, tab, dt, n_steps)
