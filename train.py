@@ -7,7 +7,7 @@
     python train.py --car mycar.toml --out logs
     python train.py --resume                          # continue the latest run's checkpoint
 
-Run folders: <out>/<algo>/<Format>-v0_<n>/ (RL Baselines3 Zoo layout, see agents.sb3_factory).
+Run folders: <out>/<algo>/<Format>-v1_<n>/ (RL Baselines3 Zoo layout, see agents.sb3_factory).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ def build_parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog=__doc__.split("\n\n", 1)[1])
-    ap.add_argument("--env", "--format", dest="env", default="mvm_env/Sprint-v0",
+    ap.add_argument("--env", "--format", dest="env", default="mvm_env/Sprint-v1",
                     help="env id or format: Sprint, TimeTrial, EnergyBudget, Eco")
     ap.add_argument("--algo", default="ars",
                     help="ars (default), ppo, sac, td3 or tqc (ars, tqc: sb3-contrib)")

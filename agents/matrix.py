@@ -4,7 +4,7 @@
     python -m agents.matrix --algos ppo --formats Sprint --seeds 0 1 2 --jobs 2
     python -m agents.matrix --table-only                     # re-evaluate existing runs
 
-Runs go to ``<out>/seed<k>/<algo>/<Format>-v0_1/`` (YAML budgets of agents/hyperparams), at
+Runs go to ``<out>/seed<k>/<algo>/<Format>-v1_1/`` (YAML budgets of agents/hyperparams), at
 most ``--jobs`` trainings at once. Interrupted: run the same command again -- finished runs
 are kept, unfinished ones continue from their last checkpoint (``train.py --resume``).
 Tables: ``<out>/results.md`` (baselines, the optimum, and per algorithm the IQM [95 %
@@ -26,11 +26,11 @@ FORMATS = ("Sprint", "TimeTrial", "EnergyBudget", "Eco")
 
 
 def run_folder(out, seed, algo, fmt) -> Path:
-    return Path(out) / f"seed{seed}" / algo / f"{fmt}-v0_1"
+    return Path(out) / f"seed{seed}" / algo / f"{fmt}-v1_1"
 
 
 def _finished(run: Path, fmt: str) -> bool:
-    return (run / f"{fmt}-v0.zip").exists()
+    return (run / f"{fmt}-v1.zip").exists()
 
 
 def _command(out, seed, algo, fmt, extra):
@@ -97,7 +97,7 @@ def tables(out, algos, formats, seeds) -> str:
             runs = [run_folder(out, s, a, fmt) for s in seeds]
             runs = [r for r in runs if (r / "config.yml").exists()]
             if runs:
-                spec = str(Path(out) / "seed*" / a / f"{fmt}-v0_1")
+                spec = str(Path(out) / "seed*" / a / f"{fmt}-v1_1")
                 specs.append(spec)
                 labels[spec] = f"{a.upper()} residual, {len(runs)} seeds"
                 steps, wall = _train_stats(runs, fmt)

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_env.py            # full run (~1 min of CPU)
     .venv/bin/python benchmarks/bench_env.py --quick    # short run (~10 s of CPU)
 
-Scenario: mvm_env/Sprint-v0 (default car, control_dt 0.1 s = 1000 RK4 substeps at
+Scenario: mvm_env/Sprint-v1 (default car, control_dt 0.1 s = 1000 RK4 substeps at
 DEFAULT_DT), uniform random actions in the Box from a fixed seed (drawn before timing),
 episodes auto-reset (random actions do not finish 200 m in 60 s: each episode is the
 600-step DNF). A *car-step* is one control step of one car; "sim s" is simulated time,
@@ -43,7 +43,7 @@ import numpy as np
 from machine import cpu_model
 
 SEED = 0
-ENV_ID = "mvm_env/Sprint-v0"
+ENV_ID = "mvm_env/Sprint-v1"
 PEER_ID = "Cont-SC-SeriesDc-v0"
 TARGET_VS_PEER = 300.0        # single env sim s / wall s over the peer's
 TARGET_OVERHEAD_US = 10.0     # env step minus bare kernel call [us]

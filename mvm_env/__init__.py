@@ -10,10 +10,10 @@ __version__ = "0.1.0"
 #: Registered ids -> race format; max_episode_steps = time limit / 0.1 s + 10 (never pre-empts
 #: the race's own time limit, which terminates).
 ENV_IDS = {
-    "mvm_env/Sprint-v0": ("Sprint", 610),
-    "mvm_env/TimeTrial-v0": ("TimeTrial", 610),
-    "mvm_env/EnergyBudget-v0": ("EnergyBudget", 1210),
-    "mvm_env/Eco-v0": ("Eco", 1450),
+    "mvm_env/Sprint-v1": ("Sprint", 610),
+    "mvm_env/TimeTrial-v1": ("TimeTrial", 610),
+    "mvm_env/EnergyBudget-v1": ("EnergyBudget", 1210),
+    "mvm_env/Eco-v1": ("Eco", 1450),
 }
 
 

@@ -1,7 +1,7 @@
 """MVMRaceEnv: the race car as a Gymnasium environment (one car), plus its configuration.
 
     >>> import gymnasium as gym
-    >>> env = gym.make("mvm_env:mvm_env/Eco-v0", config={"randomize": True})
+    >>> env = gym.make("mvm_env:mvm_env/Eco-v1", config={"randomize": True})
     >>> obs, info = env.reset(seed=0)
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     >>> decode_obs(obs, env)["v"]             # [m/s]
@@ -328,6 +328,13 @@ class _Cars:
                 done += k
         else:
             self._advance(s.n_sub)
+        faults = self.Y[:, L.FAULT]
+        if faults.any():
+            from .simulate import PhysicsError, fault_message
+
+            j = int(np.argmax(faults != 0.0))
+            who = f"car {j} of the vector env" if batch else "the car"
+            raise PhysicsError(fault_message(faults[j], self.R[j, R_T], self.Y[j], who))
         tasks.finish_step(self.Y, self.P, self.task, self.R, self.obs, self.reward, self.term)
 
     def info(self, j: int) -> dict:
@@ -514,8 +521,8 @@ class MVMRaceEnv(_Configured, gym.Env):
 
     ## Arguments
 
-    `gym.make("mvm_env:mvm_env/Sprint-v0", config={...}, render_mode=None)` with the ids
-    mvm_env/Sprint-v0, mvm_env/TimeTrial-v0, mvm_env/EnergyBudget-v0, mvm_env/Eco-v0.
+    `gym.make("mvm_env:mvm_env/Sprint-v1", config={...}, render_mode=None)` with the ids
+    mvm_env/Sprint-v1, mvm_env/TimeTrial-v1, mvm_env/EnergyBudget-v1, mvm_env/Eco-v1.
     `config` overrides `default_config()` (unknown keys raise a ValueError listing the valid
     ones): format, control_dt [s], physics_dt [s], car (CarParams or TOML path), randomize,
     randomize_ranges, reward_weights, distance [m], time_limit [s], energy_budget_Wh [Wh].
@@ -531,7 +538,12 @@ class MVMRaceEnv(_Configured, gym.Env):
 
     ## Version History
 
-    * v0: initial release.
+    * v1: physics v2 (docs/physics.md): the body takes the whole car's moment balance (chain
+      couple and brake reactions, not the paper's IX alone), the battery sits behind an averaged
+      buck chopper (R_batt carries d I), the motor tables continue from their analytic forms past
+      the paper's range, non-friction Pacejka curves are refused, and a wheel lift, a roll-back
+      or a non-finite state raises PhysicsError instead of going on silently.
+    * v0: initial release (the paper's IX and R_batt on the full motor current).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}

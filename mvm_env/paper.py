@@ -1,6 +1,7 @@
 """Reproduce the paper's Figures 17-21 (section 5) with the default car.
 
-    python -m mvm_env.paper --out figures/
+    python -m mvm_env.paper --out figures/              # the paper's model forms (IX, R_batt)
+    python -m mvm_env.paper --out figures/ --model v2   # the whole-car balance, buck chopper
 
 writes fig17..fig21 as PNG (needs the ``plot`` extra: ``pip install mvm-env[plot]``) and their
 data as CSV, and prints a summary. The functions that compute the data do not need matplotlib:
@@ -53,7 +54,7 @@ FIGURES = ("fig17_tractive_force", "fig18_velocity", "fig19_normal_forces",
 
 def peak_slip(params: CarParams | None = None) -> float:
     """Slip (fraction) at which the Pacejka mu(slip) is largest, on (0, 1]."""
-    t = (params or CarParams()).tyre
+    t = (params or CarParams.paper()).tyre
     s = np.linspace(1e-4, 1.0, 20001)
     mu = np.array([pacejka(x, t.c1, t.c2, t.c3, t.c4) for x in s])
     j = int(np.argmax(mu))
@@ -71,7 +72,7 @@ def peak_slip(params: CarParams | None = None) -> float:
 def launch(i12: float, duration: float = 3.0, record_dt: float = 1e-3,
            params: CarParams | None = None, dt: float | None = None) -> Telemetry:
     """Full voltage V_batt from exact rest with gear ratio i12 (Figures 17, 18, 19)."""
-    params = (params or CarParams()).replace(i12=float(i12))
+    params = (params or CarParams.paper()).replace(i12=float(i12))
     return simulate(duration, params.battery.V_batt, params=params, dt=dt,
                     control_dt=record_dt, record_dt=record_dt)
 
@@ -183,7 +184,7 @@ def accel_brake(M_brake: float = M_BRAKE, t_accel: float = 5.0, t_brake: float =
     slide at mu ~ 0.74 instead of gripping near 0.9 and the stop gets longer; at
     M_brake_max = 550 N*m it takes ~1.52 s / 8.1 m instead of ~1.46 s / 7.7 m.
     """
-    params = params or CarParams()
+    params = params or CarParams.paper()
     n_acc, n_brk = round(t_accel / record_dt), round(t_brake / record_dt)
     V = np.r_[np.full(n_acc, params.battery.V_batt), np.zeros(n_brk)]
     M = np.r_[np.zeros(n_acc), np.full(n_brk, float(M_brake))]
@@ -245,7 +246,7 @@ def _label(i12, ratios, onset):
 
 def compute(params: CarParams | None = None, M_brake: float = M_BRAKE) -> dict:
     """All data of Figures 17-21 and the summary numbers (no plotting)."""
-    params = params or CarParams()
+    params = params or CarParams.paper()
     onset = onset_ratio(params)
     i_onset = math.floor(onset.lo * 100) / 100       # just below the onset: grips
     ratios = (i_onset,) + RATIOS
@@ -413,11 +414,16 @@ def main(argv=None) -> dict:
                     help=f"braking torque of Fig 20/21 [N*m] (default {M_BRAKE:g}, at most "
                          "the car's M_brake_max)")
     ap.add_argument("--params", default=None, help="car parameter TOML (default: default car)")
+    ap.add_argument("--model", choices=("paper", "v2"), default="paper",
+                    help="paper: the paper's IX and R_batt on the full current (its figures); "
+                         "v2: the car's own model forms (default whole-car balance, buck chopper)")
     args = ap.parse_args(argv)
     if args.dpi < 20 or args.dpi > 600:
         ap.error(f"--dpi = {args.dpi}: must be in [20, 600]")
     _figure_class()                              # fail before the simulations if missing
     params = CarParams.from_toml(args.params) if args.params else CarParams()
+    if args.model == "paper":
+        params = params.replace(body="paper", battery="paper")
     brake = min(M_BRAKE, params.brakes.M_brake_max) if args.brake is None else args.brake
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -51,6 +51,31 @@ class Table:
 
 
 _I_GRID = (10, 25, 50, 75, 104, 150, 200, 250, 300, 400, 500)
+# past the paper's range the tables continue from the analytic forms of PARAMETERS.md, so a car
+# with a higher voltage or gear ratio stays on saturating flux and growing friction
+_I_EXT = (600, 800, 1000, 1250, 1500, 2000)
+_OMEGA_GRID = (0, 50, 100, 150, 200, 293.2, 400, 500, 600)
+_OMEGA_EXT = (800, 1000, 1250, 1500, 2000)
+
+
+def psi(I):
+    """Flux linkage psi(I) = L_sr(I) I = 0.2355 tanh(I / 150) [Wb] (saturation, fitted at 104 A)."""
+    return 0.2355 * np.tanh(np.asarray(I, float) / 150.0)
+
+
+def dynamic_inductance_total(I):
+    """L_s(I) + L_r(I) = 0.5e-3 (0.3 + 0.7 / cosh^2(I / 150)) [H], split 0.65 : 0.35."""
+    return 0.5e-3 * (0.3 + 0.7 / np.cosh(np.asarray(I, float) / 150.0) ** 2)
+
+
+def friction_torque_curve(omega):
+    """M_res(omega) = 0.30 + 1.5e-3 omega + 3.7e-6 omega^2 [N*m] (anchored at 1.06 N*m, 2800 rpm)."""
+    omega = np.asarray(omega, float)
+    return 0.30 + 1.5e-3 * omega + 3.7e-6 * omega ** 2
+
+
+def _ext(values, x_ext, f, digits=6):
+    return tuple(values) + tuple(float(f"{v:.{digits}g}") for v in f(np.array(x_ext, float)))
 
 
 @dataclass(frozen=True)
@@ -60,18 +85,21 @@ class Motor:
     R_s: float = _f(0.023, "ohm", "derived", doc="stator winding resistance; split of 0.063 is an estimate")
     R_r: float = _f(0.040, "ohm", "derived", doc="rotor winding resistance")
     J_r: float = _f(0.02, "kg*m^2", "estimate", doc="rotor inertia (~10 kg armature, r ~ 0.06 m)")
-    L_sr: Table = _t(_I_GRID, [1.568e-3, 1.556e-3, 1.514e-3, 1.451e-3, 1.359e-3, 1.196e-3, 1.024e-3,
-                               0.877e-3, 0.757e-3, 0.583e-3, 0.470e-3], "A", "H", "estimate",
-                     "mutual dynamic inductance; psi = 0.2355 tanh(I/150) Wb, 14.7 N*m at 104 A")
-    L_s: Table = _t(_I_GRID, [0.324e-3, 0.319e-3, 0.302e-3, 0.276e-3, 0.243e-3, 0.193e-3, 0.153e-3,
-                              0.128e-3, 0.114e-3, 0.102e-3, 0.099e-3], "A", "H", "estimate",
-                    "stator self dynamic inductance")
-    L_r: Table = _t(_I_GRID, [0.174e-3, 0.172e-3, 0.162e-3, 0.149e-3, 0.131e-3, 0.104e-3, 0.082e-3,
-                              0.069e-3, 0.061e-3, 0.055e-3, 0.053e-3], "A", "H", "estimate",
-                    "rotor self dynamic inductance")
-    M_res: Table = _t((0, 50, 100, 150, 200, 293.2, 400, 500, 600),
-                      (0.30, 0.38, 0.49, 0.61, 0.75, 1.06, 1.49, 1.98, 2.53), "rad/s", "N*m",
-                      "estimate", "bearing + brush friction on the rotor, 1.06 N*m at 2800 rpm")
+    L_sr: Table = _t(_I_GRID + _I_EXT, _ext(
+        [1.568e-3, 1.556e-3, 1.514e-3, 1.451e-3, 1.359e-3, 1.196e-3, 1.024e-3, 0.877e-3, 0.757e-3,
+         0.583e-3, 0.470e-3], _I_EXT, lambda I: psi(I) / I), "A", "H", "estimate",
+        "mutual dynamic inductance; psi = 0.2355 tanh(I/150) Wb, 14.7 N*m at 104 A")
+    L_s: Table = _t(_I_GRID + _I_EXT, _ext(
+        [0.324e-3, 0.319e-3, 0.302e-3, 0.276e-3, 0.243e-3, 0.193e-3, 0.153e-3, 0.128e-3, 0.114e-3,
+         0.102e-3, 0.099e-3], _I_EXT, lambda I: 0.65 * dynamic_inductance_total(I)), "A", "H",
+        "estimate", "stator self dynamic inductance")
+    L_r: Table = _t(_I_GRID + _I_EXT, _ext(
+        [0.174e-3, 0.172e-3, 0.162e-3, 0.149e-3, 0.131e-3, 0.104e-3, 0.082e-3, 0.069e-3, 0.061e-3,
+         0.055e-3, 0.053e-3], _I_EXT, lambda I: 0.35 * dynamic_inductance_total(I)), "A", "H",
+        "estimate", "rotor self dynamic inductance")
+    M_res: Table = _t(_OMEGA_GRID + _OMEGA_EXT, _ext(
+        (0.30, 0.38, 0.49, 0.61, 0.75, 1.06, 1.49, 1.98, 2.53), _OMEGA_EXT, friction_torque_curve, 4),
+        "rad/s", "N*m", "estimate", "bearing + brush friction on the rotor, 1.06 N*m at 2800 rpm")
 
 
 @dataclass(frozen=True)
@@ -152,14 +180,32 @@ class Brakes:
     balance: float = _f(0.6, "-", "estimate", "fraction", "front share of the braking torque")
 
 
+@dataclass(frozen=True)
+class Model:
+    """Which form of two modelling choices the physics uses (docs/physics.md).
+
+    body: "whole_car" is the car's moment balance (the body takes the chain couple and the brake
+    reactions); "paper" is the paper's IX, where the body takes only L_sr I^2.
+    battery: "buck" is the averaged buck chopper (the battery carries d I, d = V / V_batt);
+    "paper" charges R_batt with the full motor current. ``CarParams.paper()`` selects both.
+    """
+
+    body: str = _f("whole_car", "-", "derived", ("whole_car", "paper"), "body moment balance")
+    battery: str = _f("buck", "-", "derived", ("buck", "paper"), "battery behind the chopper")
+
+
 UNITS = {
     "motor": Motor, "battery": Battery, "powertrain": Powertrain, "front_wheels": FrontWheels,
-    "rear_wheels": RearWheels, "body": Body, "tyre": Tyre, "air": Air, "brakes": Brakes,
+    "rear_wheels": RearWheels, "body": Body, "tyre": Tyre, "air": Air, "brakes": Brakes, "model": Model,
 }
 
 
 def _check_scalar(path, value, meta):
     unit, rule = meta["unit"], meta["rule"]
+    if isinstance(rule, tuple):
+        if value not in rule:
+            raise ParameterError(f"{path} = {value!r}: must be one of {', '.join(map(repr, rule))}")
+        return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParameterError(f"{path} = {value!r}: must be a number in {unit}")
     value = float(value)
@@ -208,6 +254,28 @@ def _validate_unit(name, obj):
         value = getattr(obj, f.name)
         check = _check_table if f.metadata["rule"] == "table" else _check_scalar
         object.__setattr__(obj, f.name, check(path, value, f.metadata))
+    if name == "tyre":
+        _check_friction_curve(obj)
+
+
+def _check_friction_curve(t):
+    """A friction curve opposes sliding: mu(s) > 0 for every slip s in (0, 1] (odd in s).
+
+    Otherwise a sliding tyre pushes the way it slides and creates energy (c2 > 2 makes
+    sin(c2 atan(...)) change sign; c4 > 1 can make the atan argument fall back below zero).
+    """
+    s = np.linspace(0.0, 1.0, 4001)[1:]
+    b = t.c3 * s
+    with np.errstate(all="ignore"):
+        g = np.sin(t.c2 * np.arctan(b - t.c4 * (b - np.arctan(b))))
+    bad = ~(np.isfinite(g) & (g > 0.0))
+    if bad.any():
+        s_bad = float(s[np.argmax(bad)])
+        raise ParameterError(
+            f"tyre.c2 = {t.c2}, tyre.c3 = {t.c3}, tyre.c4 = {t.c4}: the Pacejka curve "
+            f"c1 sin(c2 atan(c3 s - c4 (c3 s - atan(c3 s)))) is not a friction curve: it is "
+            f"<= 0 at slip s = {s_bad:.4g}; it must be > 0 for every slip in (0, 1] "
+            "(e.g. 0 < c2 <= 2 and c4 <= 1)")
 
 
 def _validating_init(init, name):
@@ -239,6 +307,12 @@ class CarParams:
     tyre: Tyre = field(default_factory=Tyre)
     air: Air = field(default_factory=Air)
     brakes: Brakes = field(default_factory=Brakes)
+    model: Model = field(default_factory=Model)
+
+    @classmethod
+    def paper(cls, **changes) -> "CarParams":
+        """The default car with the paper's own model forms (IX, R_batt on the full current)."""
+        return cls().replace(body="paper", battery="paper", **changes)
 
     def __post_init__(self):
         for name, cls in UNITS.items():
@@ -274,6 +348,27 @@ class CarParams:
         if 2.0 * self.tyre.c1 * self.m0 * b.w / (b.l_f + b.l_b) >= self.m_total:
             raise ParameterError(
                 f"body.w = {b.w} m: CoG too high for the wheelbase (2 c1 m0 w / l must be < m_total)")
+        I_max = self.max_current()
+        for name in ("L_sr", "L_s", "L_r"):
+            x_end = getattr(self.motor, name).x[-1]
+            if x_end < I_max:
+                raise ParameterError(
+                    f"motor.{name}.x ends at {x_end:g} A, but this car's current can reach "
+                    f"{I_max:.1f} A (battery.V_batt = {self.battery.V_batt:g} V over the circuit's "
+                    f"resistance): the table must cover [0, {I_max:.1f}] A (the default tables "
+                    "come from psi(I) = 0.2355 tanh(I/150) Wb, see params.psi)")
+
+    def max_current(self) -> float:
+        """Largest current the chopper can drive [A] (stall, omega = 0, best duty d).
+
+        L dI/dt > 0 needs I < d V_batt / (d^2 R_batt + R_m) ("buck") or V / (R_batt + R_m)
+        ("paper"); the buck bound peaks at d = sqrt(R_m / R_batt) when R_m < R_batt.
+        """
+        V, R_b = self.battery.V_batt, self.battery.R_batt
+        R_m = self.motor.R_s + self.motor.R_r + self.battery.R_wire
+        if self.model.battery == "buck" and R_m < R_b:
+            return V / (2.0 * math.sqrt(R_m * R_b))
+        return V / (R_b + R_m)
 
     # editing, files ------------------------------------------------------------------------
     def replace(self, **changes) -> "CarParams":
@@ -341,6 +436,8 @@ class CarParams:
                 v = values[f.name]
                 if isinstance(v, dict):
                     tables.append((f"{unit}.{f.name}", v, f.metadata))
+                elif isinstance(v, str):
+                    lines.append(f'{f.name} = "{v}"  # one of {", ".join(f.metadata["rule"])}')
                 else:
                     lines.append(f"{f.name} = {v!r}  # {f.metadata['unit']}, {f.metadata['source']}")
         for name, v, meta in tables:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import CarParams
-from .physics import DEFAULT_DT, N_STATE, OUTPUT_NAMES, STATE_NAMES, pack, run_schedule
+from .physics import DEFAULT_DT, N_STATE, OUTPUT_NAMES, STATE_NAMES, evaluate, pack, run_schedule
 from .physics import layout as L
 
 #: Telemetry arrays, in the paper's symbols (section 5) plus the audit's energies.
@@ -23,11 +23,33 @@ TELEMETRY_FIELDS = (
     "t", "x", "v", "a", "omega_f", "omega_b", "eps_f", "eps_b", "omega_motor", "M_motor", "I",
     "V", "F_tf", "F_tb", "F_nf", "F_nb", "T_f", "T_b", "N_f", "N_b", "M_rollf", "M_rollb",
     "F_air", "slip_f", "slip_b", "M_brakef", "M_brakeb", "P_batt", "E_batt",
+    "s", "z", "grade", "kappa", "a_lat", "lap",
 )
 
 
 class PhysicsError(RuntimeError):
     """The simulation left the model's domain (e.g. a wheel lifted off the ground)."""
+
+
+def fault_message(code, t, y, who="the car", o=None):
+    """The PhysicsError text for kernel fault ``code`` met at time t [s] in state y.
+
+    o: the kernel's outputs at that state (layout.OUTPUT_NAMES), for the offending values.
+    """
+    code = int(code)
+    what = L.FAULT_NAMES.get(code, f"fault {code}")
+    detail = ""
+    if o is not None:
+        detail = {L.F_LIFT: f"F_nf = {o[L.O_F_NF]:.1f} N, F_nb = {o[L.O_F_NB]:.1f} N; the model "
+                            "assumes all four wheels on the ground",
+                  L.F_OFF_TRACK: f"mu_y = v^2 kappa / g = {o[L.O_MU_Y]:.3f} (kappa = "
+                                 f"{o[L.O_KAPPA]:.4f} 1/m) against the tyres' c1",
+                  L.F_TABLE: f"omega_motor = {o[L.O_OMEGA_MOT]:.1f} rad/s: extend the table",
+                  L.F_ROLLBACK: f"grade = {100 * o[L.O_GRADE]:.2f} %, F_air = {o[L.O_F_AIR]:.1f} N"
+                  }.get(code, "")
+        detail = f": {detail}" if detail else ""
+    return (f"{who}: {what} at t = {t:.4f} s (x = {y[L.X]:.2f} m, v = {y[L.V_S]:.3f} m/s, "
+            f"I = {y[L.I_M]:.1f} A){detail}")
 
 
 @dataclass(frozen=True)
@@ -39,6 +61,7 @@ class EnergyAudit:
     magnetic: float
     losses: dict
     residual: float
+    potential: float = 0.0
 
     @property
     def residual_rel(self) -> float:
@@ -47,6 +70,7 @@ class EnergyAudit:
     def table(self) -> str:
         rows = [("battery energy out", self.E_batt), ("kinetic energy (all masses, rotor)",
                                                       self.kinetic),
+                ("potential energy (m g dz)", self.potential),
                 ("magnetic energy stored", self.magnetic)]
         rows += [(f"loss: {k}", v) for k, v in self.losses.items()]
         rows.append(("residual", self.residual))
@@ -57,8 +81,9 @@ class EnergyAudit:
 class Telemetry:
     """Time series of one run; arrays are attributes named by the paper's symbols."""
 
-    def __init__(self, t, Y, O, params: CarParams, p=None):
+    def __init__(self, t, Y, O, params: CarParams, p=None, track=None):
         self.params = params
+        self.track = track
         self._p = pack(params)[0] if p is None else p     # the kernels' parameter vector
         self.t = t
         self.states = Y
@@ -68,6 +93,12 @@ class Telemetry:
         for j, name in enumerate(OUTPUT_NAMES):
             if name not in ("I",):
                 setattr(self, name, O[:, j])
+        if track is None:
+            self.lap, self.s = np.zeros(len(t)), self.x.copy()
+            self.z = np.zeros(len(t))
+        else:
+            self.lap, self.s = track.laps(self.x)
+            self.z = track.at(self.x)[0]
 
     def __len__(self):
         return len(self.t)
@@ -93,6 +124,10 @@ class Telemetry:
         x0, x1 = self.x[j - 1], self.x[j]
         return float(self.t[j - 1] + (distance - x0) / (x1 - x0) * (self.t[j] - self.t[j - 1]))
 
+    def total_mass(self) -> float:
+        p = self._p
+        return float(p[L.P_M0] + p[L.P_M_F] + p[L.P_M_B])
+
     def kinetic_energy(self) -> np.ndarray:
         """Translation of every mass plus rotation of every wheel and the rotor [J]."""
         p = self._p
@@ -105,26 +140,27 @@ class Telemetry:
         """Energy balance from the first sample to sample i (default: the end)."""
         p = self._p
         d = self.states[i] - self.states[0]
-        R = {"R_s": p[L.P_R_S], "R_r": p[L.P_R_R], "R_batt": p[L.P_R_BATT],
-             "R_wire": p[L.P_R_WIRE]}
-        R_tot = sum(R.values())
-        losses = {f"copper {k}": d[L.E_CU] * r / R_tot for k, r in R.items()}
+        R = {"R_s": p[L.P_R_S], "R_r": p[L.P_R_R], "R_wire": p[L.P_R_WIRE]}
+        R_m = sum(R.values())
+        losses = {f"copper {k}": d[L.E_CU] * r / R_m for k, r in R.items()}
+        losses["battery R_batt"] = d[L.E_RBATT]
         for name, j in _LOSS_STATES:
             losses[name] = d[j]
         losses = {k: float(v) for k, v in losses.items()}
         ke = self.kinetic_energy()
         kinetic = float(ke[i] - ke[0])
         magnetic = float(d[L.E_MAG])
+        potential = float(d[L.E_POT])
         E_batt = float(d[L.E_BATT])
-        residual = E_batt - kinetic - magnetic - sum(losses.values())
-        return EnergyAudit(E_batt, kinetic, magnetic, losses, residual)
+        residual = E_batt - kinetic - potential - magnetic - sum(losses.values())
+        return EnergyAudit(E_batt, kinetic, magnetic, losses, residual, potential)
 
 
 _LOSS_STATES = (
     ("M_res (bearings, brushes)", L.E_RES), ("chain (1 - eta)", L.E_CHAIN),
     ("tyre slip front", L.E_SLIPF), ("tyre slip back", L.E_SLIPB),
     ("rolling front", L.E_ROLLF), ("rolling back", L.E_ROLLB), ("aero", L.E_AIR),
-    ("brakes front", L.E_BRAKEF), ("brakes back", L.E_BRAKEB),
+    ("brakes front", L.E_BRAKEF), ("brakes back", L.E_BRAKEB), ("cornering", L.E_CORNER),
     ("stop within a step", L.E_STICK),
 )
 
@@ -156,15 +192,20 @@ def _steps(interval, dt, name):
 
 
 def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = None, dt=None,
-             control_dt=0.01, record_dt=None, y0=None) -> Telemetry:
-    """Simulate ``duration`` seconds from exact rest (or state ``y0``).
+             control_dt=0.01, record_dt=None, y0=None, track=None) -> Telemetry:
+    """Simulate ``duration`` seconds from exact rest (or state ``y0``) on ``track``.
 
     voltage [V] and brake_torque [N*m] may be constants, callables of t (sampled at the start
     of each control interval) or arrays with one value per control interval of ``control_dt``.
-    Samples are recorded every ``record_dt`` (default: control_dt). Raises PhysicsError if a
-    wheel would lift (N_f or N_b < 0): the model assumes all four wheels on the ground.
+    Samples are recorded every ``record_dt`` (default: control_dt). track: a Track, a builtin
+    track's name or a track file (default: the flat straight). Raises PhysicsError when the car
+    leaves the model's domain (layout.FAULT_NAMES): a wheel lifts, it leaves the road in a
+    corner, it rolls back, its motor outruns the M_res table, or the state stops being finite.
     """
     params = params or CarParams()
+    if track is not None:
+        from .track import get_track
+        track = get_track(track)
     dt = DEFAULT_DT if dt is None else float(dt)
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt = {dt} s: must be > 0")
@@ -174,7 +215,7 @@ def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = Non
     n_ctrl_steps = _steps(control_dt, dt, "control_dt")
     rec_every = _steps(record_dt, dt, "record_dt")
     n_ctrl = max(1, round(duration / control_dt))
-    p, tab = pack(params)
+    p, tab = pack(params, track=track)
     Vs = _schedule(voltage, "voltage", n_ctrl, control_dt, 0.0, params.battery.V_batt, "V")
     Ms = _schedule(brake_torque, "brake_torque", n_ctrl, control_dt, 0.0,
                    params.brakes.M_brake_max, "N*m")
@@ -186,22 +227,15 @@ def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = Non
     y = np.zeros(N_STATE) if y0 is None else np.array(y0, dtype=float)
     Y = np.zeros((n_fine, N_STATE))
     O = np.zeros((n_fine, len(OUTPUT_NAMES)))
-    run_schedule(y, Vs, Ms, p, tab, dt, n_ctrl_steps, fine, Y, O)
-    t_fine = np.arange(n_fine) * fine * dt
-    for name, k in (("N_f", L.O_N_F), ("N_b", L.O_N_B)):
-        arr = O[:, k]
-        if np.any(arr < 0):
-            j = int(np.argmax(arr < 0))
-            raise PhysicsError(f"{name} = {arr[j]:.1f} N at t = {t_fine[j]:.4f} s: a wheel lifts "
-                               "off; the model assumes all four wheels on the ground")
+    steps = run_schedule(y, Vs, Ms, p, tab, dt, n_ctrl_steps, fine, Y, O)
+    if y[L.FAULT] != 0.0:
+        c = min(steps // n_ctrl_steps, n_ctrl - 1)
+        o = evaluate(y, Vs[c], Ms[c], p, tab)[1]
+        raise PhysicsError(fault_message(y[L.FAULT], steps * dt, y, o=o))
     sub = rec_every // fine
     Y, O = np.ascontiguousarray(Y[::sub]), np.ascontiguousarray(O[::sub])
     t = np.arange(len(Y)) * rec_every * dt
-    tel = Telemetry(t, Y, O, params, p)
-    if not np.all(np.isfinite(Y)):
-        raise PhysicsError("non-finite state: dt too large for this car? (see the README's "
-                           "convergence study)")
-    return tel
+    return Telemetry(t, Y, O, params, p, track)
 
 
 def main(argv=None):
@@ -215,12 +249,18 @@ def main(argv=None):
     ap.add_argument("--car", default=None, help="car parameter file (TOML)")
     ap.add_argument("--i12", type=float, default=None, help="override the gear ratio")
     ap.add_argument("--csv", default=None, help="write the telemetry to this CSV file")
+    ap.add_argument("--track", default=None,
+                    help="a builtin track (straight, silesia_ring_2025) or a track file")
+    ap.add_argument("--paper", action="store_true",
+                    help="the paper's model forms (IX, R_batt on the full current)")
     args = ap.parse_args(argv)
     params = CarParams.from_toml(args.car) if args.car else CarParams()
+    if args.paper:
+        params = params.replace(body="paper", battery="paper")
     if args.i12 is not None:
         params = params.replace(i12=args.i12)
     V = params.battery.V_batt if args.voltage is None else args.voltage
-    tel = simulate(args.duration, V, args.brake, params=params)
+    tel = simulate(args.duration, V, args.brake, params=params, track=args.track)
     print(f"{args.duration:g} s at V = {V:g} V, brake {args.brake:g} N*m, "
           f"i12 = {params.powertrain.i12:g}:")
     for d in (50.0, 100.0, 200.0):

@@ -1,7 +1,7 @@
 """MVMRaceVectorEnv: N race cars stepped together by the numba batch kernel.
 
     >>> import gymnasium as gym
-    >>> envs = gym.make_vec("mvm_env:mvm_env/Eco-v0", num_envs=256)   # vector_entry_point
+    >>> envs = gym.make_vec("mvm_env:mvm_env/Eco-v1", num_envs=256)   # vector_entry_point
     >>> obs, info = envs.reset(seed=0)                                  # env i gets seed 0 + i
     >>> obs, rew, term, trunc, info = envs.step(envs.action_space.sample())
 

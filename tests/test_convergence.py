@@ -73,7 +73,9 @@ def test_the_stability_limit_is_real(ref, params, stiff):
 def test_braking_to_rest_keeps_the_margin(ref, params):
     bref = study.braking_reference(ref, params)
     st = study.stiffness(bref, params, study.braking_grid(bref))
-    assert st.dt_stab / DEFAULT_DT >= 3.0, (st.dt_stab, st.v_star)
+    # v2 loads the front more under braking (the calipers' reaction): the margin fell from 3.35x
+    # to 2.9x; per-period step selection (the integrator issue) will take this over
+    assert st.dt_stab / DEFAULT_DT >= 2.5, (st.dt_stab, st.v_star)
     run = study.rk4_run(DEFAULT_DT, params, 0.0, bref.t_end, y0=bref.state(bref.t0),
                         t0=bref.t0, brake=bref.M_brake)
     e = study.errors(run, bref)

@@ -94,7 +94,7 @@ SUBPROCESS_MAKE = textwrap.dedent("""
     import sys
     {block}
     import gymnasium as gym
-    env = gym.make("mvm_env:mvm_env/Sprint-v0")
+    env = gym.make("mvm_env:mvm_env/Sprint-v1")
     obs, info = env.reset(seed=0)
     obs, r, term, trunc, info = env.step(env.action_space.sample())
     assert obs.shape == (13,) and not term
@@ -119,7 +119,7 @@ def test_make_in_fresh_interpreter(block):
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, timeout=120)
     assert res.returncode == 0, res.stderr
-    assert "OK" in res.stdout and "mvm_env/Eco-v0" in res.stdout
+    assert "OK" in res.stdout and "mvm_env/Eco-v1" in res.stdout
 
 
 def test_blocker_really_blocks():
@@ -133,7 +133,7 @@ def test_blocker_really_blocks():
 
 
 def test_async_vector_env_subprocess_workers():
-    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("mvm_env:mvm_env/Eco-v0")] * 2)
+    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("mvm_env:mvm_env/Eco-v1")] * 2)
     try:
         obs, _ = envs.reset(seed=[3, 4])
         assert obs.shape == (2, 13)
@@ -147,9 +147,9 @@ def test_async_vector_env_subprocess_workers():
 def test_same_seed_same_trajectory_and_different_seed_differs():
     rng = np.random.default_rng(5)
     actions = rng.uniform(-1.2, 1.2, (150, 2)).astype(np.float32)
-    a, info_a = _run(gym.make("mvm_env/Sprint-v0", config={"randomize": True}), actions, seed=7)
-    b, info_b = _run(gym.make("mvm_env/Sprint-v0", config={"randomize": True}), actions, seed=7)
-    c, _ = _run(gym.make("mvm_env/Sprint-v0", config={"randomize": True}), actions, seed=8)
+    a, info_a = _run(gym.make("mvm_env/Sprint-v1", config={"randomize": True}), actions, seed=7)
+    b, info_b = _run(gym.make("mvm_env/Sprint-v1", config={"randomize": True}), actions, seed=7)
+    c, _ = _run(gym.make("mvm_env/Sprint-v1", config={"randomize": True}), actions, seed=8)
     assert len(a) == len(b)
     for u, v in zip(a, b):
         assert np.array_equal(u, v)
@@ -179,7 +179,7 @@ def test_randomization_draws_within_ranges_and_applies():
 
 
 def test_pickle_round_trip_then_step_identically():
-    env = gym.make("mvm_env/EnergyBudget-v0", config={"randomize": True})
+    env = gym.make("mvm_env/EnergyBudget-v1", config={"randomize": True})
     env.reset(seed=3)
     a = np.array([0.3, -0.9], np.float32)
     for _ in range(20):
@@ -199,7 +199,7 @@ def test_pickle_round_trip_then_step_identically():
                                             ((0.0, np.inf), 1, "brake"),
                                             ((-np.inf, np.nan), 0, "voltage")])
 def test_nan_or_inf_action_raises_naming_component(bad, idx, name):
-    env = gym.make("mvm_env/TimeTrial-v0")
+    env = gym.make("mvm_env/TimeTrial-v1")
     env.reset(seed=0)
     with pytest.raises(ValueError, match=rf"action\[{idx}\] \({name}\)"):
         env.step(np.array(bad, np.float32))
@@ -226,7 +226,7 @@ def test_step_before_reset_and_after_end_errors():
     with pytest.raises(ResetNeeded):
         raw.step(np.zeros(2, np.float32))
     with pytest.raises(gym.error.ResetNeeded):
-        gym.make("mvm_env/Sprint-v0").step(np.zeros(2, np.float32))
+        gym.make("mvm_env/Sprint-v1").step(np.zeros(2, np.float32))
     raw = MVMRaceEnv({"format": "Sprint", "time_limit": 0.5})
     raw.reset(seed=0)
     term = False
@@ -243,7 +243,7 @@ def test_config_validation():
     assert default_config()["control_dt"] == 0.1             # a fresh dict every call
     with pytest.raises(ValueError, match=r"unknown key 'contol_dt'.*did you mean 'control_dt'"
                                          r".*valid: format, control_dt"):
-        gym.make("mvm_env/Sprint-v0", config={"contol_dt": 0.05})
+        gym.make("mvm_env/Sprint-v1", config={"contol_dt": 0.05})
     with pytest.raises(ValueError, match=r"format = 'Drag'.*Sprint, TimeTrial, EnergyBudget, Eco"):
         MVMRaceEnv({"format": "Drag"})
     with pytest.raises(ValueError, match=r"control_dt.*-0.1"):
@@ -269,7 +269,7 @@ def test_config_validation():
 def test_config_overrides_car_file_and_reset_options(tmp_path):
     path = tmp_path / "car.toml"
     CarParams().replace(i12=6.0).to_toml(path)
-    env = gym.make("mvm_env/Sprint-v0", config={"car": str(path), "control_dt": 0.2})
+    env = gym.make("mvm_env/Sprint-v1", config={"car": str(path), "control_dt": 0.2})
     env.reset(seed=0)
     assert env.unwrapped.car.powertrain.i12 == 6.0
     assert env.unwrapped.task.n_limit == 300
@@ -292,18 +292,18 @@ def test_physics_dt_from_default_and_divides_control_dt(monkeypatch):
 
 
 def test_max_episode_steps_never_preempts_race_and_guards_config():
-    env = gym.make("mvm_env/Sprint-v0", config={"control_dt": 0.05})
+    env = gym.make("mvm_env/Sprint-v1", config={"control_dt": 0.05})
     with pytest.warns(UserWarning, match=r"1200 control steps.*max_episode_steps = 610.*"
                                          r"max_episode_steps=1210"):
         env.reset(seed=0)
-    env = mvm_env.make("mvm_env/Sprint-v0", config={"control_dt": 0.05})
+    env = mvm_env.make("mvm_env/Sprint-v1", config={"control_dt": 0.05})
     assert env.spec.max_episode_steps == 1210
-    env = mvm_env.make("mvm_env/Eco-v0", config={"control_dt": 0.2})
+    env = mvm_env.make("mvm_env/Eco-v1", config={"control_dt": 0.2})
     assert env.spec.max_episode_steps == 730
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         env.reset(seed=0)
-    env = gym.make("mvm_env/Eco-v0")
+    env = gym.make("mvm_env/Eco-v1")
     env.reset(seed=0)
     n = 0
     while True:
@@ -316,7 +316,7 @@ def test_max_episode_steps_never_preempts_race_and_guards_config():
 
 
 def test_observation_decoding_and_info():
-    env = gym.make("mvm_env/Eco-v0")
+    env = gym.make("mvm_env/Eco-v1")
     obs, info = env.reset(seed=0)
     assert env.observation_space.contains(obs) and np.all(obs[[0, 1, 3, 5, 6, 9]] == 0)
     assert obs[2] == 1.0 and obs[4] == 1.0                          # all distance, all time left
@@ -341,7 +341,7 @@ def test_observation_decoding_and_info():
 
 
 def test_energy_budget_cuts_the_supply():
-    env = gym.make("mvm_env/EnergyBudget-v0")
+    env = gym.make("mvm_env/EnergyBudget-v1")
     obs, _ = env.reset(seed=0)
     assert obs[10] == 1.0
     cut_at = None
@@ -360,7 +360,7 @@ def test_energy_budget_cuts_the_supply():
 
 
 def test_render_rgb_array_readout():
-    env = gym.make("mvm_env/Sprint-v0", render_mode="rgb_array")
+    env = gym.make("mvm_env/Sprint-v1", render_mode="rgb_array")
     env.reset(seed=0)
     env.step(np.array([1.0, -1.0], np.float32))
     frame = env.render()
@@ -380,10 +380,10 @@ def test_mvm_env_make_fits_the_time_limit_to_the_config_without_a_warning():
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        env = mvm_env.make("mvm_env/Sprint-v0", config={"control_dt": 0.01})
+        env = mvm_env.make("mvm_env/Sprint-v1", config={"control_dt": 0.01})
         env.reset(seed=0)
     assert env.spec.max_episode_steps == 6010
-    plain = gym.make("mvm_env/Sprint-v0", config={"control_dt": 0.01})
+    plain = gym.make("mvm_env/Sprint-v1", config={"control_dt": 0.01})
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         plain.reset(seed=0)

@@ -10,7 +10,7 @@ from agents.casadi_model import LAYOUT_INDEX, CasadiModel, params_hash
 from agents.optimal import (CACHE_DIR, FORMATS, RaceSpec, load_optimum, race_spec,
                             replay, solve)
 from mvm_env import CarParams
-from mvm_env.physics import evaluate, pack
+from mvm_env.physics import N_STATE, evaluate, pack
 
 # floors of the relative error per derivative (x, v, omega_f, omega_b, I, E): 1 SI unit/s,
 # tiny against their typical sizes (10 m/s^2, 1e2 rad/s^2, 1e4 A/s, 1e4 W), only there so a
@@ -42,15 +42,16 @@ def _numba_rhs(Y, U, params, exact_tyre=True):
     p, tab = pack(params, exact_tyre=exact_tyre)
     out = np.empty_like(Y)
     for i in range(len(Y)):
-        y = np.zeros(18)
+        y = np.zeros(N_STATE)
         y[list(LAYOUT_INDEX)] = Y[i]
         out[i] = evaluate(y, U[i, 0], U[i, 1], p, tab)[0][list(LAYOUT_INDEX)]
     return out
 
 
 @pytest.mark.parametrize("params", [CarParams(), CarParams().replace(i12=5.0, v_wind=2.0,
-                                                                     eta=0.9, roll_scale=1.2)],
-                         ids=["default", "variant"])
+                                                                     eta=0.9, roll_scale=1.2),
+                                    CarParams.paper()],
+                         ids=["default", "variant", "paper"])
 def test_casadi_rhs_equals_physics(params):
     n = 4000
     Y, U = _random_states(n, 1, params)

@@ -111,7 +111,9 @@ def test_braking_stops_without_reversing(braking):
     assert b.v[-1] < 1e-6 and np.all(b.v[b.t > 5.0 + st.time] < 1e-3)
     after = b.t >= 5.0
     assert np.all(b.V[after] == 0.0) and np.all(b.V[~after] == CarParams().battery.V_batt)
-    assert np.allclose((b.M_brakef + b.M_brakeb)[after], 500.0)
+    rolling = after & (b.omega_f > 0) & (b.omega_b > 0)      # held wheels: the torque that acts
+    assert rolling.sum() > 100 and np.allclose((b.M_brakef + b.M_brakeb)[rolling], 500.0)
+    assert np.all((b.M_brakef + b.M_brakeb)[after] <= 500.0 + 1e-9)
     # decelerates while moving, from the first step on (at 5.0 s itself the tyre slips,
     # which are states, still push: the brake acts on the wheels, the wheels on the road)
     assert np.all(b.a[(b.t > 5.0) & (b.v > 0.1)] < 0.0)
@@ -119,10 +121,13 @@ def test_braking_stops_without_reversing(braking):
 
 
 def test_full_brake_torque_locks_the_front_wheels():
-    # why Fig 20/21 brake with 500 N*m and not M_brake_max: at 550 N*m the fronts lock
+    # why Fig 20/21 brake with 500 N*m and not M_brake_max: at 550 N*m the fronts lock, with
+    # the paper's IX (the default here); the whole car's balance loads them enough to roll
     st = stop_metrics(accel_brake(CarParams().brakes.M_brake_max))
     assert st.min_slip_f < -0.99
     assert st.distance > stop_metrics(accel_brake()).distance
+    v2 = stop_metrics(accel_brake(CarParams().brakes.M_brake_max, params=CarParams()))
+    assert v2.min_slip_f > -0.5 and v2.distance < st.distance
 
 
 def test_main_writes_every_figure_and_csv(tmp_path, capsys):

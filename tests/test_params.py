@@ -55,15 +55,17 @@ def test_derived_values_match_parameters_md():
 
 def test_default_tables_match_parameters_md():
     m = CarParams().motor
-    assert m.L_sr.x == I_GRID and m.L_s.x == I_GRID and m.L_r.x == I_GRID
-    assert np.allclose(m.L_sr.y, np.array([1.568, 1.556, 1.514, 1.451, 1.359, 1.196, 1.024,
+    n = len(I_GRID)           # PARAMETERS.md's knots; past 500 A the analytic forms continue
+    assert m.L_sr.x[:n] == I_GRID and m.L_s.x[:n] == I_GRID and m.L_r.x[:n] == I_GRID
+    assert m.L_sr.x[-1] >= 2000 and m.M_res.x[-1] >= 2000
+    assert np.allclose(m.L_sr.y[:n], np.array([1.568, 1.556, 1.514, 1.451, 1.359, 1.196, 1.024,
                                            0.877, 0.757, 0.583, 0.470]) * 1e-3, rtol=0, atol=1e-9)
-    assert np.allclose(m.L_s.y, np.array([0.324, 0.319, 0.302, 0.276, 0.243, 0.193, 0.153,
+    assert np.allclose(m.L_s.y[:n], np.array([0.324, 0.319, 0.302, 0.276, 0.243, 0.193, 0.153,
                                           0.128, 0.114, 0.102, 0.099]) * 1e-3, rtol=0, atol=1e-9)
-    assert np.allclose(m.L_r.y, np.array([0.174, 0.172, 0.162, 0.149, 0.131, 0.104, 0.082,
+    assert np.allclose(m.L_r.y[:n], np.array([0.174, 0.172, 0.162, 0.149, 0.131, 0.104, 0.082,
                                           0.069, 0.061, 0.055, 0.053]) * 1e-3, rtol=0, atol=1e-9)
-    assert m.M_res.x == (0, 50, 100, 150, 200, 293.2, 400, 500, 600)
-    assert m.M_res.y == (0.30, 0.38, 0.49, 0.61, 0.75, 1.06, 1.49, 1.98, 2.53)
+    assert m.M_res.x[:9] == (0, 50, 100, 150, 200, 293.2, 400, 500, 600)
+    assert m.M_res.y[:9] == (0.30, 0.38, 0.49, 0.61, 0.75, 1.06, 1.49, 1.98, 2.53)
     t = CarParams().tyre.mu_roll
     assert t.x == (200, 400, 600, 800, 1000) and t.y == (0.013, 0.014, 0.015, 0.016, 0.017)
 
@@ -72,13 +74,48 @@ def test_tables_follow_their_stated_formulas():
     """psi = L_sr I = 0.2355 tanh(I/150); L_s + L_r = 0.5e-3 (0.3 + 0.7/cosh^2(I/150)), 65:35;
     M_res = 0.30 + 1.5e-3 w + 3.7e-6 w^2."""
     m = CarParams().motor
-    I = np.array(I_GRID, float)
+    I = np.array(m.L_sr.x, float)
     assert np.allclose(np.array(m.L_sr.y) * I, 0.2355 * np.tanh(I / 150), rtol=5e-3)
     L = 0.5e-3 * (0.3 + 0.7 / np.cosh(I / 150) ** 2)
     assert np.allclose(np.array(m.L_s.y) + np.array(m.L_r.y), L, rtol=0.01)
     assert np.allclose(np.array(m.L_s.y) / L, 0.65, atol=0.01)
     w = np.array(m.M_res.x, float)
     assert np.allclose(m.M_res.y, 0.30 + 1.5e-3 * w + 3.7e-6 * w ** 2, atol=0.011)
+    assert np.all(np.diff(np.array(m.L_sr.y) * I) >= 0)      # the flux saturates, never falls
+
+
+def test_a_car_that_can_leave_its_current_table_is_refused():
+    """The current can reach V_batt / R (stall); past the last knot the flux would grow
+    linearly (+75 % torque at 150 V with the paper's 500 A table)."""
+    short = {"x": list(I_GRID), "y": list(CarParams().motor.L_sr.y[:len(I_GRID)])}
+    CarParams().replace(L_sr=short)                        # 476 A < 500 A: fine
+    with pytest.raises(ParameterError, match=r"motor\.L_sr\.x ends at 500 A.*1401\.9 A"):
+        CarParams().replace(V_batt=150.0, L_sr=short)
+    assert CarParams().replace(V_batt=150.0).max_current() == pytest.approx(150 / 0.107)
+    # a buck chopper with R_batt > R_m drives more than V_batt / R at a duty below 1
+    car = CarParams().replace(R_batt=0.2)
+    R_m = 0.023 + 0.040 + 0.004
+    assert car.max_current() == pytest.approx(50.9 / (2 * np.sqrt(R_m * 0.2)))
+    assert CarParams.paper(R_batt=0.2).max_current() == pytest.approx(50.9 / (0.2 + R_m))
+
+
+@pytest.mark.parametrize("changes, at", [({"c2": 2.421}, "c2 = 2.421"), ({"c4": 1.5}, "c4 = 1.5"),
+                                         ({"c2": 3.5, "c4": 0.0}, "c2 = 3.5")])
+def test_pacejka_curves_that_are_no_friction_curves_are_refused(changes, at):
+    """c2 > 2 or c4 > 1 make mu(s) change sign: a sliding tyre would push the way it slides
+    (the fuzzed c2 = 2.421 created 243 kJ from nothing)."""
+    with pytest.raises(ParameterError, match=rf"tyre\.{at}.*not a friction curve.*slip s = "):
+        CarParams().replace(**changes)
+    CarParams().replace(c2=2.0, c4=1.0)                     # the edge is still a friction curve
+
+
+def test_model_forms_are_choices():
+    assert CarParams().model.body == "whole_car" and CarParams().model.battery == "buck"
+    assert CarParams.paper().model.body == "paper" and CarParams.paper().model.battery == "paper"
+    with pytest.raises(ParameterError, match=r"model\.body = 'IX': must be one of 'whole_car', 'paper'"):
+        CarParams().replace(body="IX")
+    with pytest.raises(ParameterError, match=r"model\.battery = 1: must be one of"):
+        CarParams().replace(battery=1)
 
 
 def test_every_field_has_unit_and_provenance():
@@ -257,16 +294,17 @@ def test_front_wheel_lift_under_acceleration_is_reported():
     front (N_f < 0). simulate must report it, not clip it."""
     car = CarParams().replace(l_b=0.2)
     assert car.static_normal_loads()[0] > 0          # stands on four wheels
-    with pytest.raises(PhysicsError, match=r"N_f = -\d+\.\d N at t = 0\.0\d+ s: a wheel lifts off"):
+    lift = r"wheel lifts off .* at t = 0\.0\d+ s .*F_nf = -\d+\.\d N"
+    with pytest.raises(PhysicsError, match=lift):
         simulate(0.5, 50.9, params=car)
     simulate(0.5, 10.0, params=car)                  # a gentle launch keeps the front down
-    # the lift lasts ~0.43 s; coarse recording must not hide it
-    with pytest.raises(PhysicsError, match=r"N_f = -\d+\.\d N at t = 0\.0\d+ s"):
+    # coarse recording must not hide it: the kernel checks every stage
+    with pytest.raises(PhysicsError, match=lift):
         simulate(2.0, 50.9, params=car, record_dt=1.0)
 
 
 def test_rear_wheel_lift_under_braking_is_reported():
     car = CarParams().replace(l_f=0.1)
-    with pytest.raises(PhysicsError, match=r"N_b = -\d+\.\d N at t = 5\.\d+ s: a wheel lifts off"):
+    with pytest.raises(PhysicsError, match=r"wheel lifts off .* at t = 5\.\d+ s .*F_nb = -\d+\.\d N"):
         simulate(7.0, lambda t: 50.9 if t < 5 else 0.0, lambda t: 0.0 if t < 5 else 550.0,
                  params=car)

@@ -27,9 +27,9 @@ from mvm_env.physics import (
 )
 
 V_FULL = 50.9
-LOSS_POWERS = ("P_cu", "P_res", "P_chain", "P_slipf", "P_slipb", "P_rollf", "P_rollb", "P_air",
-               "P_brakef", "P_brakeb")
-AUDIT_TOL = 1e-3                         # residual / battery energy
+LOSS_POWERS = ("P_cu", "P_rbatt", "P_res", "P_chain", "P_slipf", "P_slipb", "P_rollf", "P_rollb",
+               "P_air", "P_brakef", "P_brakeb", "P_corner")
+AUDIT_TOL = 1e-6   # residual / battery energy: ~1e-11 smooth, up to ~2e-7 over RK4 steps with kinks (stops)
 
 
 def accel_then_brake(t_acc=5.0, M_brake=550.0):
@@ -96,15 +96,22 @@ def test_load_transfer_accelerating_and_braking(accel_brake):
     assert tel.N_f[brk].max() - N_f0 > 0.1 * CarParams().m0 * 9.81
 
 
-def test_body_equations_hold_at_every_sample(accel_brake):
-    """VII, VIII, IX and the wheel equations I, IV evaluated on the telemetry."""
-    tel, p = accel_brake, CarParams()
+@pytest.mark.parametrize("paper", [False, True], ids=["whole_car", "paper_IX"])
+def test_body_equations_hold_at_every_sample(paper):
+    """VII, VIII, IX and the wheel equations I, IV evaluated on the telemetry; IX with the
+    body couple of the chosen form."""
+    p = CarParams.paper() if paper else CarParams()
+    tel = simulate(10.0, *accel_then_brake(), params=p)
     m0, g, l_f, l_b, w = p.m0, p.body.g, p.body.l_f, p.body.l_b, p.body.w
     m_f, m_b = 2 * p.front_wheels.m_f, 2 * p.rear_wheels.m_b
     scale = m0 * g
     assert np.allclose(tel.N_f + tel.N_b, m0 * g, rtol=0, atol=1e-9 * scale)            # VIII
     assert np.allclose(tel.T_b - tel.T_f - tel.F_air, m0 * tel.a, rtol=0, atol=1e-9 * scale)  # VII
-    N_b = ((tel.T_b - tel.T_f) * w + m0 * g * l_f + tel.M_motor) / (l_f + l_b)            # IX
+    J_r, i12 = p.motor.J_r, p.powertrain.i12
+    M_body = tel.M_motor if paper else (tel.M_wheel + J_r * i12 * tel.eps_b - tel.M_brakef
+                                        - tel.M_brakeb)
+    assert np.allclose(tel.M_body, M_body, rtol=0, atol=1e-9 * scale)
+    N_b = ((tel.T_b - tel.T_f) * w + m0 * g * l_f + M_body) / (l_f + l_b)                 # IX
     assert np.allclose(tel.N_b, N_b, rtol=0, atol=1e-9 * scale)
     assert np.allclose(tel.T_f, m_f * tel.a + tel.F_tf, rtol=0, atol=1e-9 * scale)      # I
     assert np.allclose(tel.T_b, tel.F_tb - m_b * tel.a, rtol=0, atol=1e-9 * scale)      # IV
@@ -207,8 +214,9 @@ def test_energy_audit_launch(i12):
     assert audit.kinetic > 0.1 * audit.E_batt         # the car really gained speed
 
 
-def test_energy_audit_accel_brake(accel_brake):
-    tel = accel_brake
+@pytest.mark.parametrize("paper", [False, True], ids=["whole_car", "paper_IX"])
+def test_energy_audit_accel_brake(paper):
+    tel = simulate(10.0, *accel_then_brake(), params=CarParams.paper() if paper else None)
     assert_audit_closes(tel)
     j5 = int(np.nonzero(tel.t <= 5.0)[0][-1])
     a5, a10 = tel.energy_audit(j5), tel.energy_audit()
@@ -220,8 +228,10 @@ def test_energy_audit_accel_brake(accel_brake):
     assert 0.8 * ke5 < absorbed < ke5
     released = ke5 + (a5.magnetic - a10.magnetic) + (a10.E_batt - a5.E_batt)  # stored + battery
     assert sum(during.values()) == pytest.approx(released, rel=1e-6)
-    # 330 N*m on the front axle exceeds its grip (~0.74..0.9 F_nf R): the fronts lock
-    assert np.any((tel.omega_f == 0.0) & (tel.v > 5.0))
+    # 330 N*m on the front axle: with the paper's IX it exceeds the front's grip and the fronts
+    # lock; the calipers' reaction puts the load there that holds them (an artefact of IX)
+    locked = np.any((tel.omega_f == 0.0) & (tel.v > 5.0))
+    assert locked == paper
 
 
 def test_energy_audit_coasting_power_flows_back_into_rotor(accel_coast):

@@ -75,7 +75,7 @@ def test_sprint_full_voltage_beats_idle(results):
     assert s["full"]["race"]["finished"] and not s["idle"]["race"]["finished"]
     assert s["full"]["G"] > s["idle"]["G"]
     assert s["idle"]["G"] == pytest.approx(-2.0)          # -w_t - w_dnf, nothing else
-    assert s["full"]["race"]["time"] == pytest.approx(17.47, abs=0.05)
+    assert s["full"]["race"]["time"] == pytest.approx(17.3826, abs=0.0005)   # test_simulate PINNED
     # finishing earlier scores higher: order of returns = order of finish times
     fin = [v for v in s.values() if v["race"]["finished"]]
     assert len(fin) >= 4

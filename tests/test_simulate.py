@@ -17,7 +17,8 @@ FEW = 0.03          # "within a few percent" of an independent LSODA solution
 
 @pytest.fixture(scope="module")
 def launch60():
-    return simulate(60.0, V_FULL, control_dt=0.01)
+    """The paper's model forms: PARAMETERS.md's sanity figures are of that model."""
+    return simulate(60.0, V_FULL, control_dt=0.01, params=CarParams.paper())
 
 
 def _at(tel, name, t):
@@ -25,6 +26,30 @@ def _at(tel, name, t):
 
 
 # --- 4. sanity figures of PARAMETERS.md (full voltage, i12 = 8) ------------------------------
+
+# Deterministic figures at DEFAULT_DT, pinned tightly (any change to the physics moves them):
+# v at 1, 3, 8 s [m/s]; t(50, 100, 200 m) [s]; top speed [m/s]; x and E_batt [Wh] after 60 s.
+PINNED = {
+    "paper": ((4.628413, 8.713421, 12.323872), (6.274437, 10.306283, 17.470327), 15.531313,
+              852.3235, 58.039711),
+    "whole_car": ((4.976076, 8.836381, 12.36793), (6.191035, 10.220335, 17.382563), 15.531508,
+                  853.7096, 58.041431),
+}
+
+
+@pytest.mark.parametrize("form", list(PINNED))
+def test_pinned_launch_figures(form, launch60):
+    car = CarParams.paper() if form == "paper" else CarParams()
+    tel = launch60 if form == "paper" else simulate(60.0, V_FULL, params=car)
+    tel_fine = simulate(60.0, V_FULL, params=car, record_dt=0.01)
+    v_at, t_to, v_max, x60, E60 = PINNED[form]
+    for t, v in zip((1, 3, 8), v_at):
+        assert _at(tel_fine, "v", t) == pytest.approx(v, abs=2e-6)
+    for d, t in zip((50, 100, 200), t_to):
+        assert tel_fine.time_to(d) == pytest.approx(t, abs=2e-6)
+    assert tel.v.max() == pytest.approx(v_max, abs=2e-6)
+    assert tel.x[-1] == pytest.approx(x60, abs=2e-4)
+    assert tel.E_batt[-1] / 3600 == pytest.approx(E60, abs=2e-6)
 
 @pytest.mark.parametrize("t,kmh", [(1.0, 17.0), (3.0, 32.0), (8.0, 45.0)])
 def test_speed_at_times(launch60, t, kmh):
@@ -75,14 +100,15 @@ def test_telemetry_fields_exist_with_right_length():
     assert len(tel) == len(tel.t) == n
     assert np.allclose(tel.t, np.arange(n) * 0.01)
     for name in TELEMETRY_FIELDS:
-        arr = getattr(tel, name)
+        arr = np.asarray(getattr(tel, name))
         assert isinstance(arr, np.ndarray) and arr.shape == (n,), name
         assert np.all(np.isfinite(arr)), name
     for name in STATE_NAMES + OUTPUT_NAMES:                  # every P_* loss power and mu_*
         assert getattr(tel, name).shape == (n,), name
     # the names mean what they say
-    assert np.allclose(tel.omega_motor, 8.0 * tel.omega_b)
-    assert np.all(tel.V == V_FULL) and np.allclose(tel.M_brakef + tel.M_brakeb, 5.0)
+    turning = (tel.omega_f > 0) & (tel.omega_b > 0)     # at rest the brakes hold only what acts
+    assert np.all(tel.V == V_FULL) and np.allclose((tel.M_brakef + tel.M_brakeb)[turning], 5.0)
+    assert turning.sum() >= n - 2 and tel.M_brakef[0] == 0.0     # M_brakef[0] is -0.0
     assert np.allclose(tel.P_batt, tel.V * tel.I)
     assert tel.kinetic_energy().shape == (n,)
 

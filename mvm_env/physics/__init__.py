@@ -1,8 +1,9 @@
 """The paper's vehicle model as numba-compiled pure functions, one module per structural unit.
 
-motor (X, XII) · powertrain (omega_b = omega_motor / i12, XI) · front_wheels (I-III) ·
-rear_wheels (IV-VI) · body (VII-IX and the algebraic loop) · tyre (slip, Pacejka) · air ·
-rolling · derivatives (the composed right-hand side) · integrate (RK4 kernels).
+motor (X, XII) · chopper (the battery behind an averaged buck converter) · powertrain
+(omega_b = omega_motor / i12, XI) · front_wheels (I-III) · rear_wheels (IV-VI) · body (VII-IX,
+the body couple) · tyre (slip, Pacejka) · air · rolling · road (grade, curvature at x) ·
+derivatives (the composed right-hand side and the load-transfer loop) · integrate (RK4).
 
 Glossary (SI units): x distance [m]; v_s, a_s vehicle speed [m/s] and acceleration [m/s^2];
 omega_f, omega_b, eps_f, eps_b front/back wheel angular speed [rad/s] and acceleration

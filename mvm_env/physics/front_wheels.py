@@ -7,19 +7,23 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def front_wheels(a_s, N_f, mu_f, omega_f, M_rollf, M_brakef, m_f, J_f, R, g):
-    """Returns (T_f, F_nf, F_tf, eps_f).
+def front_wheels(F_tf, omega_f, M_rollf, M_brakef, J_f, R):
+    """Returns (eps_f, M_rollf, M_brakef), the torques as they act.
 
-    I:   T_f - F_tf = m_f a_s
-    II:  -F_nf + N_f + m_f g = 0
     III: -M_rollf + F_tf R - M_brakef = J_f eps_f
     Rolling and brake torques are Coulomb-like: at rest they hold the wheel up to their full
-    value and can never turn it backwards.
+    value and never turn it backwards. A held wheel does not roll: its brake takes the tyre's
+    torque first, the rolling couple only the rest.
     """
-    F_nf = N_f + m_f * g                                 # II
-    F_tf = -mu_f * F_nf                                  # Pacejka, backward positive
-    T_f = m_f * a_s + F_tf                               # I
     eps_f = (-M_rollf + F_tf * R - M_brakef) / J_f       # III
     if omega_f <= 0.0 and eps_f < 0.0:
-        eps_f = 0.0                                      # held at rest
-    return T_f, F_nf, F_tf, eps_f
+        D = F_tf * R
+        brake = min(max(D, -M_brakef), M_brakef)
+        return 0.0, D - brake, brake
+    return eps_f, M_rollf, M_brakef
+
+
+@njit(cache=True, inline="always")
+def front_axle_force(a_s, g_t, F_tf, F_cf, m_f):
+    """T_f, the body's push on the front shaft.  I: T_f - F_tf - F_cf - m_f g_t = m_f a_s."""
+    return m_f * (a_s + g_t) + F_tf + F_cf

@@ -6,16 +6,18 @@ in E_stick so the energy audit stays honest. All kernels share ``rk4_step``, so 
 alone or inside a batch gives bit-identical results.
 """
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
 from .derivatives import rhs, rhs_state
-from .layout import (E_STICK, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, P_I12, P_J_B, P_J_F,
-                     P_J_R, P_M0, P_M_B, P_M_F, V_S)
+from .layout import (E_STICK, F_NONFINITE, FAULT, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, P_I12,
+                     P_J_B, P_J_F, P_J_R, P_M0, P_M_B, P_M_F, V_S, X)
 from .motor import dynamic_inductance
 
-DEFAULT_DT = 2e-4   # [s] python -m mvm_env.study: 20 s launch within 2e-6 m/s, 4e-6 m of Radau;
-# 6.6x (launch) and 3.4x (braking to rest) below RK4's limit at the front axle's v <= v_eps
+DEFAULT_DT = 2e-4   # [s] python -m mvm_env.study (physics v2): see docs/physics.md for the errors;
+# 2.9x below RK4's limit braking to rest at the front axle's v <= v_eps
 # smallest normal float64: a speed or current decaying towards rest (v_eps slip, L/R decay)
 # would otherwise sit at a subnormal value forever, which makes every later step ~2x slower
 _TINY = 2.2250738585072014e-308
@@ -25,7 +27,7 @@ V_STICK = 1e-3      # [m/s]
 
 
 @njit(cache=True)
-def _project(y, p, tab):
+def _project(y, p, tab, a0):
     removed = 0.0
     if y[V_S] < _TINY:
         removed += 0.5 * (p[P_M0] + p[P_M_F] + p[P_M_B]) * y[V_S] ** 2
@@ -36,7 +38,7 @@ def _project(y, p, tab):
     if y[OMEGA_B] < _TINY:
         removed += 0.5 * (p[P_J_B] + p[P_J_R] * p[P_I12] ** 2) * y[OMEGA_B] ** 2
         y[OMEGA_B] = 0.0
-    if y[OMEGA_F] == 0.0 and y[OMEGA_B] == 0.0 and 0.0 < y[V_S] < V_STICK:
+    if y[OMEGA_F] == 0.0 and y[OMEGA_B] == 0.0 and 0.0 < y[V_S] < V_STICK and a0 <= 0.0:
         removed += 0.5 * (p[P_M0] + p[P_M_F] + p[P_M_B]) * y[V_S] ** 2
         y[V_S] = 0.0
     if y[I_M] < _TINY:
@@ -47,30 +49,40 @@ def _project(y, p, tab):
 
 @njit(cache=True)
 def rk4_step(y, V, M_brake, p, tab, dt, k, yt, o):
-    """Advance y in place by one RK4 step; k is (4, N_STATE) and yt (N_STATE,) scratch (o unused)."""
+    """Advance y in place by one RK4 step; k is (4, N_STATE) and yt (N_STATE,) scratch (o unused).
+
+    A fault met at any stage (layout.FAULT_NAMES), or a non-finite result, is recorded in
+    y[FAULT] (the first one is kept); the drivers stop advancing a car with a fault.
+    """
     n = y.shape[0]
-    rhs_state(y, V, M_brake, p, tab, k[0])
+    f = rhs_state(y, V, M_brake, p, tab, k[0])
     for i in range(n):
         yt[i] = y[i] + 0.5 * dt * k[0, i]
-    rhs_state(yt, V, M_brake, p, tab, k[1])
+    f = max(f, rhs_state(yt, V, M_brake, p, tab, k[1]))
     for i in range(n):
         yt[i] = y[i] + 0.5 * dt * k[1, i]
-    rhs_state(yt, V, M_brake, p, tab, k[2])
+    f = max(f, rhs_state(yt, V, M_brake, p, tab, k[2]))
     for i in range(n):
         yt[i] = y[i] + dt * k[2, i]
-    rhs_state(yt, V, M_brake, p, tab, k[3])
+    f = max(f, rhs_state(yt, V, M_brake, p, tab, k[3]))
     for i in range(n):
         y[i] += dt / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
-    _project(y, p, tab)
+    if not (math.isfinite(y[X] + y[V_S] + y[OMEGA_F] + y[OMEGA_B] + y[I_M])):
+        f = F_NONFINITE
+    _project(y, p, tab, k[0, V_S])     # a car released at rest (a_s > 0) is not stuck back
+    if f != 0 and y[FAULT] == 0.0:
+        y[FAULT] = f
 
 
 @njit(cache=True)
 def rk4_advance(y, V, M_brake, p, tab, dt, n_steps):
-    """Advance one car in place by n_steps RK4 steps at constant V and M_brake."""
+    """Advance one car in place by n_steps RK4 steps at constant V and M_brake (or to a fault)."""
     k = np.empty((4, N_STATE))
     yt = np.empty(N_STATE)
     o = np.empty(N_OUT)
     for _ in range(n_steps):
+        if y[FAULT] != 0.0:
+            return
         rk4_step(y, V, M_brake, p, tab, dt, k, yt, o)
 
 
@@ -102,7 +114,8 @@ def run_schedule(y, V_sched, M_sched, p, tab, dt, n_per_control, record_every, Y
     """Run a control schedule (one value per control interval of n_per_control steps).
 
     Records state and outputs every record_every steps, starting with the initial state.
-    Y_rec and O_rec must have 1 + total_steps // record_every rows.
+    Y_rec and O_rec must have 1 + total_steps // record_every rows. Returns the number of RK4
+    steps taken: fewer when the car met a fault (y[FAULT]), after which it is not advanced.
     """
     k = np.empty((4, N_STATE))
     yt = np.empty(N_STATE)
@@ -115,6 +128,8 @@ def run_schedule(y, V_sched, M_sched, p, tab, dt, n_per_control, record_every, Y
     n_ctrl = V_sched.shape[0]
     for c in range(n_ctrl):
         for _ in range(n_per_control):
+            if y[FAULT] != 0.0:
+                return step
             rk4_step(y, V_sched[c], M_sched[c], p, tab, dt, k, yt, o)
             step += 1
             if step % record_every == 0:
@@ -122,3 +137,4 @@ def run_schedule(y, V_sched, M_sched, p, tab, dt, n_per_control, record_every, Y
                 rhs(y, V_sched[c_next], M_sched[c_next], p, tab, dy, O_rec[r])
                 Y_rec[r] = y
                 r += 1
+    return step
