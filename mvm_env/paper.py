@@ -384,7 +384,7 @@ def summary(data: dict) -> str:
     n = data["normal"]
     N_f0, N_b0 = data["params"].static_normal_loads()
     jb = int(np.argmax(n.N_b))
-    lock = "front wheels lock" if sm.min_slip_f <= -0.99 else "no wheel locks"
+    lock = "the front wheels lock" if sm.min_slip_f <= -0.99 else "no wheel locks"
     side = {d: max_launch_slip(o.ratio + d, data["params"]) for d in (-0.05, 0.05)}
     lines = [
         (f"onset ratio: i12* = {o.ratio:.3f} (grips at {o.lo:.4f}, max slip_b {o.max_slip_lo:.4f};"
@@ -399,7 +399,7 @@ def summary(data: dict) -> str:
         (f"braking {data['M_brake']:g} N*m from {st.v_brake * 3.6:.1f} km/h at t = "
          f"{st.t_brake:g} s: stops (v < {V_STOP:g} m/s) in {st.time:.3f} s over "
          f"{st.distance:.2f} m; min slip_f {st.min_slip_f:.3f}, slip_b {st.min_slip_b:.3f}"),
-        (f"(at M_brake_max = {data['params'].brakes.M_brake_max:g} N*m the {lock}: "
+        (f"(at M_brake_max = {data['params'].brakes.M_brake_max:g} N*m {lock}: "
          f"min slip_f {sm.min_slip_f:.2f}, stop {sm.time:.2f} s over {sm.distance:.2f} m)"),
     ]
     return "\n".join(lines)

@@ -388,3 +388,12 @@ def test_mvm_env_make_fits_the_time_limit_to_the_config_without_a_warning():
         warnings.simplefilter("always")
         plain.reset(seed=0)
     assert any("TimeLimit truncates the race" in str(w.message) for w in caught)
+
+
+def test_v0_ids_point_to_v1():
+    """The physics changed (v2): the old ids are gone, and gymnasium says which id to use."""
+    from gymnasium.error import DeprecatedEnv
+
+    with pytest.raises(DeprecatedEnv, match="Sprint-v1"), pytest.warns(DeprecationWarning):
+        gym.make("mvm_env/Sprint-v0")
+    assert "Version History" in MVMRaceEnv.__doc__ and "* v1: physics v2" in MVMRaceEnv.__doc__

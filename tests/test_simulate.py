@@ -195,3 +195,32 @@ def test_voltage_limit_follows_the_battery():
     assert simulate(0.05, 52.8, params=car).V[0] == 52.8
     with pytest.raises(ValueError, match=r"in \[0\.0, 50\.9\] V"):
         simulate(0.05, 52.8)
+
+
+def test_paper_forms_reproduce_the_v1_code():
+    """CarParams.paper() on the flat straight is the model before physics v2: trajectories
+    recorded with the v1 code (tests/data/v1_paper_model.npz: t, x, v, omega_f, omega_b, I,
+    E_batt, N_b) agree to 1e-12 of each column's scale. (v1's head-wind start is not
+    compared: v1 held a stopped car with no static tyre force, v2 books the static force.)"""
+    from pathlib import Path
+
+    ref = np.load(Path(__file__).parent / "data" / "v1_paper_model.npz")
+    rng = np.random.default_rng(7)
+    P = CarParams.paper
+    cases = {
+        "launch_i8": dict(duration=20.0, voltage=V_FULL, params=P()),
+        "launch_i4": dict(duration=20.0, voltage=V_FULL, params=P(i12=4.0)),
+        "brake": dict(duration=12.0, voltage=lambda t: V_FULL if t < 5 else 0.0,
+                      brake_torque=lambda t: 0.0 if t < 5 else 400.0, params=P()),
+        "random": dict(duration=20.0, voltage=rng.uniform(0, V_FULL, 200),
+                       brake_torque=np.where(rng.uniform(size=200) < 0.2,
+                                             rng.uniform(0, 300, 200), 0.0),
+                       params=P(), control_dt=0.1),
+    }
+    for name, kw in cases.items():
+        tel = simulate(record_dt=0.1, **kw)
+        new = np.column_stack([tel.t, tel.x, tel.v, tel.omega_f, tel.omega_b, tel.I, tel.E_batt,
+                               tel.N_b])
+        old = ref[name][:, :8]
+        err = np.abs(new - old).max(axis=0) / np.maximum(np.abs(old).max(axis=0), 1e-30)
+        assert err.max() <= 1e-12, (name, err)
