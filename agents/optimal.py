@@ -811,6 +811,37 @@ def baseline_schedule(fmt, params: CarParams | None = None):
 
 
 # --- CLI --------------------------------------------------------------------------------------
+def cache_table(formats=FORMATS) -> str:
+    """Markdown table of the cached optima (J*, full voltage, solver, checks)."""
+    unit = {"Sprint": ("s", 1.0), "TimeTrial": ("m", 1.0), "EnergyBudget": ("m", 1.0),
+            "Eco": ("Wh", 1 / 3600.0)}
+    rows = ["| format | J* (env replay) | full voltage | gain | NLP status, iterations, wall "
+            "(total) | start | integrator dt/2 | control grid 0.05 s |",
+            "|---|---|---|---|---|---|---|---|"]
+    for fmt in formats:
+        path = cache_path(fmt)
+        if not path.exists():
+            rows.append(f"| {fmt} | (no cache: python -m agents.optimal --format {fmt}) |"
+                        + " |" * 6)
+            continue
+        d = json.loads(path.read_text())
+        u, k = unit[fmt]
+        s = d["solver"]
+        fv = d["full_voltage"]
+        fv_J = fv["energy_Wh"] * 3600.0 if fmt == "Eco" else fv["objective"]
+        ck = s.get("checks", {})
+        dt_half = ck.get("integrator_dt_half", {}).get("rel_change")
+        grid = ck.get("control_grid_half", {}).get("rel_change")
+        gain = d.get("improvement_vs_full_voltage")
+        rows.append(
+            f"| {fmt} | {d['J_star'] * k:.6f} {u} | {fv_J * k:.6f} {u} | "
+            f"{'—' if gain is None else f'{100 * gain:.3f} %'} | {s['status']}, "
+            f"{s['iterations']}, {s['wall_time']:.0f} s ({s.get('total_wall_time', 0):.0f} s) | "
+            f"{s.get('start', '')} | {'—' if dt_half is None else f'{dt_half:.1e}'} | "
+            f"{'not run' if grid is None else f'{grid:.2e}'} |")
+    return "\n".join(rows)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m agents.optimal", description=__doc__.split(
         "\n\n")[0])
@@ -825,7 +856,12 @@ def main(argv=None):
     ap.add_argument("--no-jit", action="store_true", help="CasADi VM instead of compiled C")
     ap.add_argument("--warm-baseline", action="store_true",
                     help="also start from the strong tuned baseline's schedule")
+    ap.add_argument("--table", action="store_true",
+                    help="print the README's table of the cached optima and exit")
     a = ap.parse_args(argv)
+    if a.table:
+        print(cache_table())
+        return 0
     params = CarParams.from_toml(a.params) if a.params else None
     for fmt in FORMATS if a.format == "all" else (a.format,):
         warm = baseline_schedule(fmt, params) if a.warm_baseline else None
