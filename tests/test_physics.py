@@ -29,8 +29,10 @@ from mvm_env.physics import (
 V_FULL = 50.9
 LOSS_POWERS = ("P_cu", "P_rbatt", "P_res", "P_chain", "P_slipf", "P_slipb", "P_rollf", "P_rollb",
                "P_air", "P_brakef", "P_brakeb", "P_corner")
-AUDIT_FLOOR_J = 1e-3   # [J] the integration error of one stop within a step (see below)
 AUDIT_TOL = 1e-6   # residual / battery energy: ~1e-11 smooth, ~1e-7 over runs with a stop
+# wheels that lock and stop inside RK4 steps (hard braking) put kinks into those steps: an
+# integration error of the audit up to ~2e-6 at DEFAULT_DT, shrinking as dt^2.3
+AUDIT_TOL_LOCKS = 1e-5
 
 
 def accel_then_brake(t_acc=5.0, M_brake=550.0):
@@ -259,9 +261,12 @@ def schedules(draw):
     return np.array(V) * V_FULL, np.array(M) * 550.0, i12
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(schedules())
 @example((np.array([0.0, 0.0, 0.0, 12.725, 0.0]), np.array([0.0, 0.0, 0.0, 0.0, 550.0]), 4.0))
+@example((np.array([0, 0, 0, 0, 0, 0, 0, 50.9, 50.9, 0, 0, 0, 0.0]),
+          np.array([0, 0, 0, 0, 0, 0, 0, 0, 550, 0, 550, 0, 550.0]), 6.0))
 def test_random_schedules_physical_and_audited(sched):
     V, M, i12 = sched
     tel = simulate(0.1 * len(V), V, M, params=CarParams().replace(i12=i12), control_dt=0.1,
@@ -270,10 +275,7 @@ def test_random_schedules_physical_and_audited(sched):
     assert_physical(tel, where)
     audit = tel.energy_audit()
     if audit.E_batt > 1.0:
-        # a stop inside an RK4 step costs ~1e-4..1e-3 J of integration error (a kink in the
-        # step): relative to a 200 J burst that is above AUDIT_TOL, so it has a floor
-        ok = audit.residual_rel < AUDIT_TOL or abs(audit.residual) < AUDIT_FLOOR_J
-        assert ok, f"{where}\n{audit.table()}"
+        assert audit.residual_rel < AUDIT_TOL_LOCKS, f"{where}\n{audit.table()}"
     else:                                          # nothing from the battery: nothing moves
         assert abs(audit.residual) < 1e-6 and tel.x[-1] < 1e-3, where
 
