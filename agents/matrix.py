@@ -99,7 +99,7 @@ def tables(out, algos, formats, seeds) -> str:
             if runs:
                 spec = str(Path(out) / "seed*" / a / f"{fmt}-v1_1")
                 specs.append(spec)
-                labels[spec] = f"{a.upper()} residual, {len(runs)} seeds"
+                labels[spec] = f"{a.upper()} residual, {len(runs)} seed{'s' * (len(runs) > 1)}"
                 steps, wall = _train_stats(runs, fmt)
                 notes.append(f"{a.upper()}: {len(runs)} seeds, {steps:.0f} steps each, "
                              f"{wall / 60:.1f} min training wall time per run")
