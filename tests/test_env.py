@@ -397,3 +397,20 @@ def test_v0_ids_point_to_v1():
     with pytest.raises(DeprecatedEnv, match="Sprint-v1"), pytest.warns(DeprecationWarning):
         gym.make("mvm_env/Sprint-v0")
     assert "Version History" in MVMRaceEnv.__doc__ and "* v1: physics v2" in MVMRaceEnv.__doc__
+
+
+def test_a_lifting_wheel_is_a_physics_error_in_the_env_and_names_the_car():
+    """The env kernels check every RK4 stage (v0 let a car with l_b = 1 mm win the Sprint)."""
+    from mvm_env import PhysicsError
+
+    car = CarParams().replace(l_b=0.001)
+    env = gym.make("mvm_env/Sprint-v1", config={"car": car})
+    env.reset(seed=0)
+    with pytest.raises(PhysicsError, match=r"the car: a wheel lifts off .*F_n"):
+        for _ in range(50):
+            env.step(np.array([1.0, -1.0], dtype=np.float32))
+    envs = gym.make_vec("mvm_env/Sprint-v1", num_envs=3, config={"car": car})
+    envs.reset(seed=0)
+    with pytest.raises(PhysicsError, match=r"car 0 of the vector env: a wheel lifts off"):
+        for _ in range(50):
+            envs.step(np.tile(np.array([1.0, -1.0], dtype=np.float32), (3, 1)))
