@@ -1,9 +1,9 @@
 """Evaluate policies on a race format: one table, plots, CSV and a JSON summary.
 
-    python evaluate.py logs/ppo/Sprint-v1_1                      # a run folder (best model)
+    python evaluate.py logs/ppo/Sprint-v2_1                      # a run folder (best model)
     python evaluate.py traction --format Sprint                  # a baseline by name
     python evaluate.py optimal --format Eco                      # the reference optimum
-    python evaluate.py --compare full strong optimal 'logs/ppo/Sprint-v1_*' --format Sprint
+    python evaluate.py --compare full strong optimal 'logs/ppo/Sprint-v2_*' --format Sprint
     python evaluate.py strong --format Eco --randomize --episodes 20
     python evaluate.py --gear-sweep --format Sprint              # best i12 (agents.gear)
 

@@ -22,7 +22,7 @@ def build_parser():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog=__doc__.split("\n\n", 1)[1])
-    ap.add_argument("--env", "--format", dest="env", default="mvm_env/Sprint-v1",
+    ap.add_argument("--env", "--format", dest="env", default="mvm_env/Sprint-v2",
                     help="env id or format: Sprint, TimeTrial, EnergyBudget, Eco")
     ap.add_argument("--algo", default="ars",
                     help="ars (default), ppo, sac, td3 or tqc (ars, tqc: sb3-contrib)")

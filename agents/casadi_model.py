@@ -49,11 +49,11 @@ from mvm_env.physics import layout as L
 from mvm_env.physics import pack
 
 try:
-    from mvm_env.physics.integrate import V_STICK
+    from mvm_env.physics.rk4 import V_STICK
 except ImportError:                                            # older physics: no stick band
     V_STICK = 0.0
 try:
-    from mvm_env.physics.integrate import _TINY
+    from mvm_env.physics.rk4 import _TINY
 except ImportError:                                            # pragma: no cover
     _TINY = 2.2250738585072014e-308
 

@@ -30,7 +30,7 @@ def run_folder(out, seed, algo, fmt) -> Path:
 
 
 def _finished(run: Path, fmt: str) -> bool:
-    return (run / f"{fmt}-v1.zip").exists()
+    return (run / f"{fmt}-v2.zip").exists()
 
 
 def _command(out, seed, algo, fmt, extra):

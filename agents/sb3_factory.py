@@ -1,9 +1,9 @@
 """Stable-Baselines3 training in RL Baselines3 Zoo's layout: YAML hyperparameters, run folders.
 
-    >>> run = train("ppo", "mvm_env/Sprint-v1", out="logs")      # -> logs/ppo/Sprint-v1_1/
+    >>> run = train("ppo", "mvm_env/Sprint-v2", out="logs")      # -> logs/ppo/Sprint-v2_1/
     >>> model, vecnorm, cfg = load_run(run)
 
-Hyperparameters: ``agents/hyperparams/<algo>.yml``, keyed by env id (``mvm_env/Sprint-v1``,
+Hyperparameters: ``agents/hyperparams/<algo>.yml``, keyed by env id (``mvm_env/Sprint-v2``,
 falling back to ``default``), in the Zoo's format: ``n_envs``, ``n_timesteps``, ``policy``,
 ``normalize`` (bool or a dict as a string), ``policy_kwargs`` (a string evaluated with ``dict``
 and ``nn`` = torch.nn), ``lin_<x>`` linear schedules, TD3's ``noise_type`` / ``noise_std``;
@@ -11,7 +11,7 @@ every other key goes to the algorithm's constructor.
 
 Run folder ``<out>/<algo>/<Format>-v1_<n>/``::
 
-    <Format>-v1.zip        final model            best_model.zip       best by EvalCallback
+    <Format>-v2.zip        final model            best_model.zip       best by EvalCallback
     vecnormalize.pkl       final VecNormalize     vecnormalize_best.pkl   at the best model
     config.yml             everything to rebuild  command.txt          the command line
     evaluations.npz        EvalCallback history   checkpoints/         rl_model_<k>_steps.zip
@@ -59,7 +59,7 @@ def env_ids():
 
 
 def resolve_env_id(name: str) -> str:
-    """'Sprint', 'Sprint-v1', 'mvm_env/Sprint-v1' or 'mvm_env:mvm_env/Sprint-v1' -> the id."""
+    """'Sprint', 'Sprint-v2', 'mvm_env/Sprint-v2' or 'mvm_env:mvm_env/Sprint-v2' -> the id."""
     ids = env_ids()
     s = str(name).split(":", 1)[-1]
     if s in ids:
@@ -78,7 +78,7 @@ def resolve_env_id(name: str) -> str:
 def format_of(env_id: str) -> str:
     from mvm_env import ENV_IDS
 
-    return ENV_IDS[resolve_env_id(env_id)][0]
+    return ENV_IDS[resolve_env_id(env_id)]
 
 
 def _algo_class(algo: str):
@@ -390,7 +390,7 @@ def _callbacks(run_dir, eval_env, venv, zoo, n_envs, n_timesteps, verbose):
     return [ev, ck]
 
 
-def train(algo="ppo", env_id="mvm_env/Sprint-v1", *, out="logs", timesteps=None, seed=0,
+def train(algo="ppo", env_id="mvm_env/Sprint-v2", *, out="logs", timesteps=None, seed=0,
           n_envs=None, overrides=None, config=None, car_path=None, resume=False,
           progress_bar=None, verbose=0, device="cpu", command=None, hyperparams_dir=None,
           torch_threads=1) -> Path:

@@ -1,7 +1,7 @@
 """A Stable-Baselines3 VecEnv over the mvm_env batch kernel (SB3 cannot take a Gymnasium VectorEnv).
 
     >>> from agents.sb3_vec_env import make_sb3_vec_env
-    >>> venv = make_sb3_vec_env("mvm_env/Eco-v1", n_envs=64, seed=0)   # -> VecMonitor(...)
+    >>> venv = make_sb3_vec_env("mvm_env/Eco-v2", n_envs=64, seed=0)   # -> VecMonitor(...)
     >>> model = PPO("MlpPolicy", venv)
 
 Same cars, rewards and episode ends as ``MVMRaceEnv`` (the shared ``mvm_env.env._Cars`` core),
@@ -36,7 +36,7 @@ def _format_of(env_id: str) -> str:
     key = env_id.split(":", 1)[-1]
     if key not in ENV_IDS:
         raise ValueError(f"env_id = {env_id!r}: unknown (valid: {', '.join(ENV_IDS)})")
-    return ENV_IDS[key][0]
+    return ENV_IDS[key]
 
 
 class MVMRaceSB3VecEnv(VecEnv):
@@ -167,7 +167,7 @@ class MVMRaceSB3VecEnv(VecEnv):
         return state
 
 
-def make_sb3_vec_env(env_id: str = "mvm_env/Sprint-v1", n_envs: int = 8, *,
+def make_sb3_vec_env(env_id: str = "mvm_env/Sprint-v2", n_envs: int = 8, *,
                      config: dict | None = None, seed: int | None = None,
                      monitor: bool = True, **kwargs) -> VecEnv:
     """An SB3 VecEnv of n_envs cars of a registered id, seeded (seed + i), in a VecMonitor."""

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_env.py            # full run (~1 min of CPU)
     .venv/bin/python benchmarks/bench_env.py --quick    # short run (~10 s of CPU)
 
-Scenario: mvm_env/Sprint-v1 (default car, control_dt 0.1 s = 1000 RK4 substeps at
+Scenario: mvm_env/Sprint-v2 (default car, control_dt 0.1 s = 1000 RK4 substeps at
 DEFAULT_DT), uniform random actions in the Box from a fixed seed (drawn before timing),
 episodes auto-reset (random actions do not finish 200 m in 60 s: each episode is the
 600-step DNF). A *car-step* is one control step of one car; "sim s" is simulated time,
@@ -43,7 +43,7 @@ import numpy as np
 from machine import cpu_model
 
 SEED = 0
-ENV_ID = "mvm_env/Sprint-v1"
+ENV_ID = "mvm_env/Sprint-v2"
 PEER_ID = "Cont-SC-SeriesDc-v0"
 TARGET_VS_PEER = 300.0        # single env sim s / wall s over the peer's
 TARGET_OVERHEAD_US = 10.0     # env step minus bare kernel call [us]
@@ -271,15 +271,15 @@ class Overhead:
     """
 
     def __init__(self, name, make_env, config, steps):
-        from mvm_env.physics import rk4_advance
-        self.name, self.steps, self.kernel = name, steps, rk4_advance
+        from mvm_env.physics import rk4_period
+        self.name, self.steps, self.kernel = name, steps, rk4_period
         # mvm_env.make sets max_episode_steps, but the env cannot see that and warns at reset
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=".*TimeLimit truncates the race.*")
             self.env = make_env(config)
             self.env.reset(seed=SEED)
         s = self.env.unwrapped._setup
-        self.p, self.tab, self.dt, self.n_sub = s.p.copy(), s.tab, s.dt, s.n_sub
+        self.p, self.tab, self.dt, self.n_sub = s.p.copy(), s.tab, s.control_dt, s.n_fixed
         self.acts = _actions((steps, 2), SEED + 2)
         self.V, self.M = np.empty(steps), np.empty(steps)
         for k, a in enumerate(self.acts):          # record V, M; warms everything up

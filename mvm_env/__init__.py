@@ -7,13 +7,14 @@ __all__ = ["CarParams", "ParameterError", "PhysicsError", "Telemetry", "simulate
            "make", "register_envs"]
 __version__ = "0.1.0"
 
-#: Registered ids -> race format; max_episode_steps = time limit / 0.1 s + 10 (never pre-empts
-#: the race's own time limit, which terminates).
+#: Registered ids -> race format. They register no max_episode_steps: every race ends itself
+#: at its time limit (terminated), so gym.make adds no TimeLimit and gym.make_vec's vector env
+#: fits its step counter to the config.
 ENV_IDS = {
-    "mvm_env/Sprint-v1": ("Sprint", 610),
-    "mvm_env/TimeTrial-v1": ("TimeTrial", 610),
-    "mvm_env/EnergyBudget-v1": ("EnergyBudget", 1210),
-    "mvm_env/Eco-v1": ("Eco", 1450),
+    "mvm_env/Sprint-v2": "Sprint",
+    "mvm_env/TimeTrial-v2": "TimeTrial",
+    "mvm_env/EnergyBudget-v2": "EnergyBudget",
+    "mvm_env/Eco-v2": "Eco",
 }
 
 
@@ -24,34 +25,30 @@ def register_envs() -> None:
     """
     import gymnasium
 
-    for env_id, (fmt, max_steps) in ENV_IDS.items():
+    for env_id, fmt in ENV_IDS.items():
         if env_id in gymnasium.registry:
             continue
         gymnasium.register(
             id=env_id,
             entry_point="mvm_env.env:MVMRaceEnv",
             vector_entry_point="mvm_env.vector:MVMRaceVectorEnv",
-            max_episode_steps=max_steps,
             kwargs={"race_format": fmt},
         )
 
 
 def make(env_id: str, config: dict | None = None, **kwargs):
-    """``gym.make(env_id, config=config, **kwargs)`` with max_episode_steps fitted to the config.
+    """``gym.make(env_id, config=config, **kwargs)`` with a TimeLimit fitted to the config.
 
-    The registered max_episode_steps fit the default control_dt (0.1 s); a config with a
-    smaller control_dt or a longer time limit needs more steps: this sets time limit /
-    control_dt + 10 unless max_episode_steps is given.
+    For tools that read ``env.spec.max_episode_steps``: it is set to the race's time limit /
+    control_dt + 10 (never before the race ends itself) unless max_episode_steps is given.
     """
     import gymnasium
 
     from .env import resolve_config
 
     if "max_episode_steps" not in kwargs:
-        key = env_id.split(":", 1)[-1]
-        fmt = ENV_IDS[key][0] if key in ENV_IDS else None
+        fmt = ENV_IDS.get(env_id.split(":", 1)[-1])
         kwargs["max_episode_steps"] = resolve_config(config, fmt).max_episode_steps
-    kwargs.setdefault("truncation_steps", kwargs["max_episode_steps"])
     if config is not None:
         kwargs["config"] = config
     return gymnasium.make(env_id, **kwargs)

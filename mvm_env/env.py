@@ -1,7 +1,7 @@
 """MVMRaceEnv: the race car as a Gymnasium environment (one car), plus its configuration.
 
     >>> import gymnasium as gym
-    >>> env = gym.make("mvm_env:mvm_env/Eco-v1", config={"randomize": True})
+    >>> env = gym.make("mvm_env:mvm_env/Eco-v2", config={"randomize": True})
     >>> obs, info = env.reset(seed=0)
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     >>> decode_obs(obs, env)["v"]             # [m/s]
@@ -25,7 +25,8 @@ from gymnasium.error import ResetNeeded as _GymResetNeeded
 
 from . import tasks
 from .params import CarParams, ParameterError
-from .physics import N_STATE, pack, rk4_advance, rk4_advance_batch, rk4_advance_batch_parallel
+from .physics import N_STATE, pack, rk4_period, rk4_period_batch, rk4_period_batch_parallel
+from .physics.step_size import H_MIN
 from .physics import layout as L
 from .tasks import (
     N_OBS,
@@ -68,8 +69,8 @@ def default_config() -> dict:
     return {
         "format": "Sprint",          # race format: Sprint, TimeTrial, EnergyBudget, Eco
         "control_dt": 0.1,           # [s] an action is held this long (policy period)
-        "physics_dt": None,          # [s] RK4 step; None: mvm_env.physics.DEFAULT_DT (shrunk
-                                     #     to the nearest step dividing control_dt)
+        "physics_dt": None,          # [s] RK4 step (shrunk to the nearest step dividing
+                                     #     control_dt); None: chosen per control step
         "car": None,                 # CarParams, a path to a TOML car file, or None (default)
         "randomize": False,          # draw a new car from randomize_ranges at every reset
         "randomize_ranges": dict(RANDOMIZE_RANGES),  # name -> (low, high) or None (fixed)
@@ -114,9 +115,11 @@ class _Setup:
     params: CarParams      # the nominal car
     p: np.ndarray          # its packed parameters
     tab: np.ndarray
-    dt: float              # [s] RK4 step actually used (divides control_dt)
-    n_sub: int             # RK4 steps per control step
-    chunk: int             # RK4 steps between cut-out checks near the energy budget
+    control_dt: float      # [s]
+    dt: float | None       # [s] explicit RK4 step actually used (divides control_dt), or None
+    n_fixed: int           # its RK4 steps per control step; 0: the step is chosen per step
+    budget_parts: tuple    # ((T [s], n_fixed), ...): a control step near the energy budget,
+                           #   cut into 100 parts with a cut-out check before each
     ranges: tuple          # ((name, low, high), ...) drawn at reset if randomize
     max_episode_steps: int  # default truncation: a little above the race time limit
 
@@ -147,13 +150,19 @@ def resolve_config(config: dict | None = None, race_format: str | None = None) -
     cdt = _number("control_dt", cfg["control_dt"], lo=0.0, unit="s")
     if cdt > 10.0:
         raise ValueError(f"config['control_dt'] = {cdt} s: must be <= 10 s")
-    from .physics import integrate  # read DEFAULT_DT now: the convergence study may revise it
     dt_req = _number("physics_dt", cfg["physics_dt"], lo=0.0, allow_none=True, unit="s")
-    dt_req = integrate.DEFAULT_DT if dt_req is None else dt_req
-    if dt_req > cdt:
-        raise ValueError(f"config['physics_dt'] = {dt_req} s: must be <= control_dt = {cdt} s")
-    n_sub = max(1, math.ceil(cdt / dt_req - 1e-9))
-    dt = cdt / n_sub
+    if dt_req is None:
+        dt, n_fixed = None, 0
+        budget_parts = ((cdt / 100, 0),) * 100
+    else:
+        if not H_MIN <= dt_req <= cdt:
+            raise ValueError(f"config['physics_dt'] = {dt_req} s: must be None (a step chosen "
+                             f"per control step) or in [{H_MIN}, control_dt = {cdt}] s")
+        n_fixed = max(1, math.ceil(cdt / dt_req - 1e-9))
+        dt = cdt / n_fixed
+        k, m = divmod(n_fixed, 100)
+        parts = [k + 1] * m + [k] * (100 - m) if k else [1] * n_fixed
+        budget_parts = tuple((n * dt, n) for n in parts if n)
 
     params = car_params(cfg["car"])
 
@@ -205,7 +214,7 @@ def resolve_config(config: dict | None = None, race_format: str | None = None) -
                               time_limit=T, energy_budget_Wh=B, weights=cfg["reward_weights"])
     cfg["randomize_ranges"] = dict(merged)
     cfg["reward_weights"] = dict(cfg["reward_weights"])
-    return _Setup(cfg, fmt.name, task, params, p, tab, dt, n_sub, max(1, n_sub // 100),
+    return _Setup(cfg, fmt.name, task, params, p, tab, cdt, dt, n_fixed, budget_parts,
                   ranges, task.n_limit + 10)
 
 
@@ -256,7 +265,7 @@ class _Cars:
 
     def __init__(self, n: int, setup: _Setup, kernel: str = "batch"):
         self.n = n
-        self.kernel = kernel   # "single" (rk4_advance, n == 1), "batch" or "parallel"
+        self.kernel = kernel   # "single" (rk4_period, n == 1), "batch" or "parallel"
         self.Y = np.zeros((n, N_STATE))
         self.R = np.zeros((n, N_RACE))
         self.A = np.zeros((n, 2))
@@ -265,6 +274,7 @@ class _Cars:
         self.obs = np.zeros((n, N_OBS), dtype=np.float32)
         self.reward = np.zeros(n)
         self.term = np.zeros(n, dtype=np.bool_)
+        self.n_used = np.zeros(n, dtype=np.int64)   # RK4 steps of each car's last control step
         self.set_setup(setup)
 
     def set_setup(self, setup: _Setup):
@@ -300,18 +310,24 @@ class _Cars:
                 "V_batt_factor": car.battery.V_batt / self.setup.params.battery.V_batt}
         return {name: vals[name] for name, _, _ in self.setup.ranges}
 
-    def _advance(self, n_steps: int) -> None:
+    def _advance(self, T: float, n_fixed: int) -> None:
+        """Every car over T [s]: n_fixed steps of T / n_fixed, or (0) the step per period."""
+        s = self.setup
         if self.kernel == "single":
-            rk4_advance(self._y0, self.V[0], self.M[0], self._p0, self.tab, self.setup.dt,
-                        n_steps)
-        elif self.kernel == "parallel":
-            rk4_advance_batch_parallel(self.Y, self.V, self.M, self.P, self.tab, self.setup.dt,
-                                       n_steps)
-        else:
-            rk4_advance_batch(self.Y, self.V, self.M, self.P, self.tab, self.setup.dt, n_steps)
+            self.n_used[0] += rk4_period(self._y0, self.V[0], self.M[0], self._p0, self.tab, T,
+                                         n_fixed)
+            return
+        n_used = np.zeros(self.n, dtype=np.int64)
+        kernel = rk4_period_batch_parallel if self.kernel == "parallel" else rk4_period_batch
+        kernel(self.Y, self.V, self.M, self.P, s.tab, T, n_fixed, n_used)
+        self.n_used += n_used
 
     def step(self, batch: bool) -> None:
-        """Advance every car by one control step with the actions in self.A."""
+        """Advance every car by one control step with the actions in self.A.
+
+        A car that crashes (tasks: a fault in layout.RACE_FAULTS) ends its race as a DNF; any
+        other fault raises PhysicsError naming the car, the time and the likely cause.
+        """
         code = tasks.apply_actions(self.A, self.Y, self.P, self.task, self.R, self.V, self.M)
         if code >= 0:
             j, c = divmod(code, 2)
@@ -319,22 +335,24 @@ class _Cars:
             raise ValueError(f"{where} ({ACTION_NAMES[c]}) = {self.A[j, c]}: must be finite "
                              "(the Box is [-1, 1]; finite out-of-range values are clipped)")
         s = self.setup
-        if code == -2:   # a budget may run out inside this step: check it every few RK4 steps
-            done = 0
-            while done < s.n_sub:
-                k = min(s.chunk, s.n_sub - done)
+        self.n_used[:] = 0
+        if code == -2:   # a budget may run out inside this step: check it 100 times in it
+            for T, n in s.budget_parts:
                 tasks.cut_supply(self.Y, self.task, self.R, self.V)
-                self._advance(k)
-                done += k
+                self._advance(T, n)
         else:
-            self._advance(s.n_sub)
+            self._advance(s.control_dt, s.n_fixed)
         faults = self.Y[:, L.FAULT]
         if faults.any():
-            from .simulate import PhysicsError, fault_message
+            bad = (faults != 0.0) & ~np.isin(faults, L.RACE_FAULTS)
+            if bad.any():
+                from .simulate import PhysicsError, fault_message
 
-            j = int(np.argmax(faults != 0.0))
-            who = f"car {j} of the vector env" if batch else "the car"
-            raise PhysicsError(fault_message(faults[j], self.R[j, R_T], self.Y[j], who))
+                j = int(np.argmax(bad))
+                who = f"car {j} of the vector env" if batch else "the car"
+                t0 = self.R[j, tasks.R_K] * s.control_dt
+                raise PhysicsError(fault_message(faults[j], t0, self.Y[j], who,
+                                                 span=s.control_dt))
         tasks.finish_step(self.Y, self.P, self.task, self.R, self.obs, self.reward, self.term)
 
     def info(self, j: int) -> dict:
@@ -512,17 +530,23 @@ class MVMRaceEnv(_Configured, gym.Env):
 
     ## Episode End
 
-    `terminated` when the car crosses the goal distance (Sprint, Eco) or the race time limit
-    is reached (all formats; in Sprint / Eco unfinished = DNF). The time limit is a rule of
-    the race, observable through t_remaining. `truncated` only from registration's
-    `max_episode_steps` (time limit / control_dt + 10), which never pre-empts the race rule.
-    At episode end `info["race"] = {finished, time [s], distance [m], energy_Wh, m_per_Wh,
-    format}` (for finishers time, distance and energy are taken at the line).
+    `terminated` when the car crosses the goal distance (Sprint, Eco), the race time limit
+    is reached (all formats; in Sprint / Eco unfinished = DNF), or the car crashes: a wheel
+    lifts, it leaves the road in a corner, or it rolls back (a DNF in every format, charged
+    the rest of the clock). The time limit is a rule of the race, observable through
+    t_remaining. The ids register no `max_episode_steps`, so `truncated` is always False
+    unless you ask for a TimeLimit (`gym.make(..., max_episode_steps=N)`, or `mvm_env.make`,
+    which fits it to the config). At episode end `info["race"] = {finished, time [s],
+    distance [m], energy_Wh, m_per_Wh, format, dnf_reason}` (for finishers time, distance and
+    energy are taken at the line; dnf_reason is None, "time limit" or the crash).
+    Any other fault (a non-finite state, an energy audit that does not close, a car too
+    stiff to integrate, an explicit physics_dt beyond RK4's stability limit) raises
+    `mvm_env.PhysicsError`, naming the car, the time and the likely cause.
 
     ## Arguments
 
-    `gym.make("mvm_env:mvm_env/Sprint-v1", config={...}, render_mode=None)` with the ids
-    mvm_env/Sprint-v1, mvm_env/TimeTrial-v1, mvm_env/EnergyBudget-v1, mvm_env/Eco-v1.
+    `gym.make("mvm_env:mvm_env/Sprint-v2", config={...}, render_mode=None)` with the ids
+    mvm_env/Sprint-v2, mvm_env/TimeTrial-v2, mvm_env/EnergyBudget-v2, mvm_env/Eco-v2.
     `config` overrides `default_config()` (unknown keys raise a ValueError listing the valid
     ones): format, control_dt [s], physics_dt [s], car (CarParams or TOML path), randomize,
     randomize_ranges, reward_weights, distance [m], time_limit [s], energy_budget_Wh [Wh].
@@ -538,6 +562,12 @@ class MVMRaceEnv(_Configured, gym.Env):
 
     ## Version History
 
+    * v2: the RK4 step is chosen per control step from the state (config physics_dt = None;
+      an explicit physics_dt keeps a fixed step, now checked against RK4's stability limit
+      and the energy audit); a crash (wheel lift, off track, roll-back) ends the race as a
+      DNF with info["race"]["dnf_reason"] instead of raising; the ids register no
+      max_episode_steps (the race ends itself), so make_vec fits its step counter to the
+      config.
     * v1: physics v2 (docs/physics.md): the body takes the whole car's moment balance (chain
       couple and brake reactions, not the paper's IX alone), the battery sits behind an averaged
       buck chopper (R_batt carries d I), the motor tables continue from their analytic forms past
@@ -549,9 +579,8 @@ class MVMRaceEnv(_Configured, gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None, *,
-                 race_format: str | None = None, truncation_steps: int | None = None):
+                 race_format: str | None = None):
         self._race_format = race_format
-        self._truncation_steps = truncation_steps   # the TimeLimit around us, if known
         self._setup = resolve_config(config, race_format)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode = {render_mode!r}: allowed are "
@@ -562,7 +591,6 @@ class MVMRaceEnv(_Configured, gym.Env):
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
         self._cars = _Cars(1, self._setup, kernel="single")
         self._needs_reset = True
-        self._steps_warned = False
         self._renderer = None
 
     # --- configuration: config and task from _Configured ------------------------------------
@@ -572,37 +600,10 @@ class MVMRaceEnv(_Configured, gym.Env):
         """The car of the current episode (randomised or nominal)."""
         return self._cars.cars[0]
 
-    def _check_steps(self):
-        """Warn if the registered max_episode_steps would truncate this config's race.
-
-        gym.make puts the TimeLimit outside this env, so an explicit max_episode_steps passed
-        to gym.make is invisible here; ``mvm_env.make`` sets it from the config and tells the
-        env (``truncation_steps``).
-        """
-        spec = self.spec
-        need = self._setup.task.n_limit
-        if self._steps_warned:
-            return
-        if self._truncation_steps is not None:
-            reg = self._truncation_steps
-        elif spec is not None and spec.id in gym.registry:
-            reg = gym.registry[spec.id].max_episode_steps
-        else:
-            return
-        if reg is not None and reg < need:
-            self._steps_warned = True
-            gym.logger.warn(
-                f"this config's race lasts {need} control steps (time limit "
-                f"{self._setup.task.time_limit} s / control_dt {self._setup.config['control_dt']}"
-                f" s) but {spec.id} registers max_episode_steps = {reg}: unless you passed "
-                f"gym.make(..., max_episode_steps={need + 10}), TimeLimit truncates the race; "
-                f"mvm_env.make({spec.id!r}, config=...) sets it for you")
-
     # --- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         _reset_config(self, options)
-        self._check_steps()
         self._cars.reset_row(0, self.np_random)
         self._needs_reset = False
         if self.render_mode == "human":

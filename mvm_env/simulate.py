@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import CarParams
-from .physics import DEFAULT_DT, N_STATE, OUTPUT_NAMES, STATE_NAMES, evaluate, pack, run_schedule
+from .physics import N_STATE, OUTPUT_NAMES, STATE_NAMES, evaluate, pack, run_schedule
+from .physics.step_size import H_MIN
 from .physics import layout as L
 
 #: Telemetry arrays, in the paper's symbols (section 5) plus the audit's energies.
@@ -31,10 +32,12 @@ class PhysicsError(RuntimeError):
     """The simulation left the model's domain (e.g. a wheel lifted off the ground)."""
 
 
-def fault_message(code, t, y, who="the car", o=None):
-    """The PhysicsError text for kernel fault ``code`` met at time t [s] in state y.
+def fault_message(code, t, y, who="the car", o=None, span=None):
+    """The PhysicsError text for kernel fault ``code`` met in state y.
 
-    o: the kernel's outputs at that state (layout.OUTPUT_NAMES), for the offending values.
+    t [s]: the time of the fault, or with ``span`` [s] the start of the interval of that
+    length in which the kernel met it. o: the kernel's outputs at that state
+    (layout.OUTPUT_NAMES), for the offending values.
     """
     code = int(code)
     what = L.FAULT_NAMES.get(code, f"fault {code}")
@@ -48,7 +51,8 @@ def fault_message(code, t, y, who="the car", o=None):
                   L.F_ROLLBACK: f"grade = {100 * o[L.O_GRADE]:.2f} %, F_air = {o[L.O_F_AIR]:.1f} N"
                   }.get(code, "")
         detail = f": {detail}" if detail else ""
-    return (f"{who}: {what} at t = {t:.4f} s (x = {y[L.X]:.2f} m, v = {y[L.V_S]:.3f} m/s, "
+    when = f"t = {t:.4f} s" if span is None else f"t = {t:.4f}..{t + span:.4f} s"
+    return (f"{who}: {what} at {when} (x = {y[L.X]:.2f} m, v = {y[L.V_S]:.3f} m/s, "
             f"I = {y[L.I_M]:.1f} A){detail}")
 
 
@@ -81,8 +85,9 @@ class EnergyAudit:
 class Telemetry:
     """Time series of one run; arrays are attributes named by the paper's symbols."""
 
-    def __init__(self, t, Y, O, params: CarParams, p=None, track=None):
+    def __init__(self, t, Y, O, params: CarParams, p=None, track=None, n_steps=None):
         self.params = params
+        self.n_steps = n_steps      # RK4 steps in each control interval (None: not known)
         self.track = track
         self._p = pack(params)[0] if p is None else p     # the kernels' parameter vector
         self.t = t
@@ -184,10 +189,49 @@ def _schedule(value, name, n_ctrl, control_dt, lo, hi, unit):
     return arr
 
 
-def _steps(interval, dt, name):
-    n = round(interval / dt)
-    if n < 1 or abs(n * dt - interval) > 1e-9 * max(interval, dt):
-        raise ValueError(f"{name} = {interval} s must be a positive multiple of dt = {dt} s")
+MAX_CONTROL_DT = 10.0      # [s]
+MAX_INTERVALS = 10 ** 7    # control intervals in one run (the telemetry holds every one)
+MAX_ENERGY = 1e12          # [J] an energy state of y0 (beyond it the increments round away)
+
+
+def _finite(name, value, lo, hi):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}: must be a number of seconds") from None
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name} = {value} s: must be finite and in [{lo:g}, {hi:g}] s")
+    return value
+
+
+def _start_state(y0):
+    """y0 checked: N_STATE finite values, the speeds and the current >= 0, no fault."""
+    try:
+        y = np.array(y0, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"y0: must be {N_STATE} numbers (layout.STATE_NAMES)") from None
+    if y.shape != (N_STATE,):
+        raise ValueError(f"y0: must have {N_STATE} values (layout.STATE_NAMES), got {y.size}")
+    for j, name in enumerate(STATE_NAMES):
+        v = y[j]
+        if j == L.FAULT:
+            ok, rule = v == 0.0, "0 (a car with a fault cannot go on)"
+        elif j in (L.V_S, L.OMEGA_F, L.OMEGA_B, L.I_M):
+            ok, rule = math.isfinite(v) and 0.0 <= v <= 1e4, "finite, in [0, 1e4]"
+        elif j == L.X:
+            ok, rule = math.isfinite(v) and abs(v) <= 1e9, "finite, |x| <= 1e9 m"
+        else:
+            ok, rule = math.isfinite(v) and abs(v) <= MAX_ENERGY, f"finite, |E| <= {MAX_ENERGY:g} J"
+        if not ok:
+            raise ValueError(f"y0[{j}] ({name}) = {v}: must be {rule}")
+    return y
+
+
+def _per(interval, unit, name, unit_name):
+    n = round(interval / unit)
+    if n < 1 or abs(n * unit - interval) > 1e-9 * max(interval, unit):
+        raise ValueError(f"{name} = {interval} s must be a positive multiple of {unit_name} = "
+                         f"{unit} s")
     return n
 
 
@@ -197,45 +241,54 @@ def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = Non
 
     voltage [V] and brake_torque [N*m] may be constants, callables of t (sampled at the start
     of each control interval) or arrays with one value per control interval of ``control_dt``.
-    Samples are recorded every ``record_dt`` (default: control_dt). track: a Track, a builtin
+    Samples are recorded every ``record_dt`` (default: control_dt; it must divide control_dt
+    or be a multiple of it). dt: the RK4 step [s],
+    which must divide control_dt and record_dt; None (default): a step chosen for every
+    control interval from the state at its start (docs/physics.md, the integrator); a
+    record_dt below control_dt then rounds the step count up to a multiple of the samples. track: a Track, a builtin
     track's name or a track file (default: the flat straight). Raises PhysicsError when the car
     leaves the model's domain (layout.FAULT_NAMES): a wheel lifts, it leaves the road in a
-    corner, it rolls back, its motor outruns the M_res table, or the state stops being finite.
+    corner, it rolls back, its motor outruns the M_res table, or the integration fails (a
+    non-finite state, a step beyond RK4's stability limit, an energy audit that does not close).
     """
     params = params or CarParams()
     if track is not None:
         from .track import get_track
         track = get_track(track)
-    dt = DEFAULT_DT if dt is None else float(dt)
-    if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt = {dt} s: must be > 0")
-    if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration = {duration} s: must be > 0")
+    if dt is not None:
+        dt = float(dt)
+        if not (math.isfinite(dt) and H_MIN <= dt <= control_dt):
+            raise ValueError(f"dt = {dt} s: must be None (a step per control interval) or in "
+                             f"[{H_MIN}, control_dt = {control_dt}] s")
+    control_dt = _finite("control_dt", control_dt, H_MIN, MAX_CONTROL_DT)
+    duration = _finite("duration", duration, H_MIN, MAX_INTERVALS * control_dt)
     record_dt = control_dt if record_dt is None else record_dt
-    n_ctrl_steps = _steps(control_dt, dt, "control_dt")
-    rec_every = _steps(record_dt, dt, "record_dt")
+    record_dt = _finite("record_dt", record_dt, H_MIN, MAX_INTERVALS * control_dt)
+    if record_dt >= control_dt:
+        rec_every, n_rec = _per(record_dt, control_dt, "record_dt", "control_dt"), 1
+    else:
+        rec_every, n_rec = 1, _per(control_dt, record_dt, "control_dt", "record_dt")
+    n_fixed = 0
+    if dt is not None:
+        n_fixed = _per(control_dt, dt, "control_dt", "dt")
+        _per(control_dt / n_rec, dt, "record_dt", "dt")
     n_ctrl = max(1, round(duration / control_dt))
     p, tab = pack(params, track=track)
     Vs = _schedule(voltage, "voltage", n_ctrl, control_dt, 0.0, params.battery.V_batt, "V")
     Ms = _schedule(brake_torque, "brake_torque", n_ctrl, control_dt, 0.0,
                    params.brakes.M_brake_max, "N*m")
-    total = n_ctrl * n_ctrl_steps
-    # record at least once per control interval so a wheel lift between coarse samples is
-    # still caught; the rows asked for are a subsample of these (same kernel, same values)
-    fine = math.gcd(rec_every, n_ctrl_steps)
-    n_fine = 1 + total // fine
-    y = np.zeros(N_STATE) if y0 is None else np.array(y0, dtype=float)
-    Y = np.zeros((n_fine, N_STATE))
-    O = np.zeros((n_fine, len(OUTPUT_NAMES)))
-    steps = run_schedule(y, Vs, Ms, p, tab, dt, n_ctrl_steps, fine, Y, O)
+    y = np.zeros(N_STATE) if y0 is None else _start_state(y0)
+    Y = np.zeros((1 + n_ctrl * n_rec, N_STATE))
+    O = np.zeros((1 + n_ctrl * n_rec, len(OUTPUT_NAMES)))
+    n_used = np.zeros(n_ctrl, dtype=np.int64)
+    done = run_schedule(y, Vs, Ms, p, tab, control_dt, n_fixed, n_rec, Y, O, n_used)
     if y[L.FAULT] != 0.0:
-        c = min(steps // n_ctrl_steps, n_ctrl - 1)
+        c = min(done, n_ctrl - 1)
         o = evaluate(y, Vs[c], Ms[c], p, tab)[1]
-        raise PhysicsError(fault_message(y[L.FAULT], steps * dt, y, o=o))
-    sub = rec_every // fine
-    Y, O = np.ascontiguousarray(Y[::sub]), np.ascontiguousarray(O[::sub])
-    t = np.arange(len(Y)) * rec_every * dt
-    return Telemetry(t, Y, O, params, p, track)
+        raise PhysicsError(fault_message(y[L.FAULT], done * control_dt, y, o=o, span=control_dt))
+    Y, O = np.ascontiguousarray(Y[::rec_every]), np.ascontiguousarray(O[::rec_every])
+    t = np.arange(len(Y)) * (record_dt if n_rec == 1 else control_dt / n_rec)
+    return Telemetry(t, Y, O, params, p, track, n_steps=n_used)
 
 
 def main(argv=None):

@@ -20,7 +20,13 @@ Eco            1000 m    144 s       -           battery energy to finish (least
 Reward (every format, per control step from (t0, x0, E0) to (t1, x1, E1))::
 
     r = w_p (x_e - x0) / x_s  -  w_t (t_e - t0) / T  -  w_E (E_e - E0) / E_s
-        + [finished this step] w_f  -  [time limit reached unfinished] w_dnf
+        + [finished this step] w_f  -  [time limit reached unfinished, or crashed] w_dnf
+
+A crash is one of the car's own faults that a driver can cause (``layout.RACE_FAULTS``: a
+wheel lifts, the car leaves the road in a corner, it rolls back): the episode ends there, a
+DNF with the reason in ``info["race"]["dnf_reason"]``, and the time term is charged for the
+rest of the clock, so a crash never ends a race more cheaply than driving on would. Every
+other fault is an error of the model's domain or the integration and raises PhysicsError.
 
 x_s is the goal distance D (or the format's x_ref), T the time limit, E_s the energy budget
 (or the format's E_ref). On the finishing step (t_e, x_e, E_e) is the crossing of the line,
@@ -69,6 +75,8 @@ from numba import njit
 
 from .physics.layout import (
     E_BATT,
+    FAULT,
+    FAULT_NAMES,
     I_M,
     OMEGA_B,
     OMEGA_F,
@@ -178,7 +186,9 @@ N_TASK = K_OBS_HI + N_OBS
  R_EEND) = range(13)
 R_T, R_X, R_VS, R_E = 13, 14, 15, 16   # t [s], x [m], v [m/s], E_batt [J] after the step
 R_PARTS = 17                          # the weighted reward parts, in REWARD_PARTS order
-N_RACE = R_PARTS + 5
+R_DNF = R_PARTS + 5                   # why the car did not finish: 0, DNF_TIME or a fault code
+N_RACE = R_DNF + 1
+DNF_TIME = -1.0
 
 #: Observation names, in order; physical value = obs * scale (see ``obs_scales``).
 OBS_NAMES = ("v", "x", "x_remaining", "t", "t_remaining", "I", "omega_motor", "slip_b",
@@ -357,20 +367,24 @@ def finish_step(Y, P, task, R, obs, reward, term):
             x_e = D
             finished = True
         time_up = k >= task[K_N_LIMIT] - 0.5
+        crashed = Y[j, FAULT] != 0.0 and not finished
         p_prog = task[K_W_P] * (x_e - x0) / task[K_XS]
-        p_time = 0.0 - task[K_W_T] * (t_e - t0) / T
+        # a crash is charged the rest of the clock: ending early must never pay
+        p_time = 0.0 - task[K_W_T] * ((T - t0) if crashed else (t_e - t0)) / T
         p_energy = 0.0 - task[K_W_E] * (E_e - E0) / task[K_ES]
         p_fin = task[K_W_F] if finished else 0.0
-        p_dnf = 0.0 - task[K_W_DNF] if (has_goal and time_up and not finished) else 0.0
+        dnf = crashed or (has_goal and time_up and not finished)
+        p_dnf = 0.0 - task[K_W_DNF] if dnf else 0.0
         R[j, R_PARTS], R[j, R_PARTS + 1], R[j, R_PARTS + 2] = p_prog, p_time, p_energy
         R[j, R_PARTS + 3], R[j, R_PARTS + 4] = p_fin, p_dnf
         R[j, R_T], R[j, R_X], R[j, R_VS], R[j, R_E] = t1, Y[j, X], Y[j, V_S], Y[j, E_BATT]
         reward[j] = p_prog + p_time + p_energy + p_fin + p_dnf
-        done = finished or time_up
+        done = finished or time_up or crashed
         term[j] = done
         if done:
             R[j, R_DONE] = 1.0
-            R[j, R_FIN] = 1.0 if (finished or not has_goal) else 0.0
+            R[j, R_FIN] = 1.0 if (finished or not (has_goal or crashed)) else 0.0
+            R[j, R_DNF] = Y[j, FAULT] if crashed else (DNF_TIME if dnf else 0.0)
             R[j, R_TEND], R[j, R_XEND], R[j, R_EEND] = t_e, x_e, E_e
     observe(Y, P, task, R, obs)
 
@@ -381,4 +395,15 @@ def race_result(R_row, fmt_name: str) -> dict:
     dist = float(R_row[R_XEND])
     return {"finished": bool(R_row[R_FIN] > 0.5), "time": float(R_row[R_TEND]),
             "distance": dist, "energy_Wh": E_Wh,
-            "m_per_Wh": dist / E_Wh if E_Wh > 0.0 else 0.0, "format": fmt_name}
+            "m_per_Wh": dist / E_Wh if E_Wh > 0.0 else 0.0, "format": fmt_name,
+            "dnf_reason": dnf_reason(R_row[R_DNF])}
+
+
+def dnf_reason(code) -> str | None:
+    """None for a finisher (or a format without a goal that ran its time), else why not."""
+    code = float(code)
+    if code == 0.0:
+        return None
+    if code == DNF_TIME:
+        return "time limit"
+    return FAULT_NAMES.get(int(code), f"fault {int(code)}")

@@ -1,7 +1,7 @@
 """MVMRaceVectorEnv: N race cars stepped together by the numba batch kernel.
 
     >>> import gymnasium as gym
-    >>> envs = gym.make_vec("mvm_env:mvm_env/Eco-v1", num_envs=256)   # vector_entry_point
+    >>> envs = gym.make_vec("mvm_env:mvm_env/Eco-v2", num_envs=256)   # vector_entry_point
     >>> obs, info = envs.reset(seed=0)                                  # env i gets seed 0 + i
     >>> obs, rew, term, trunc, info = envs.step(envs.action_space.sample())
 
@@ -186,7 +186,8 @@ class MVMRaceVectorEnv(_Configured, VectorEnv):
         n = self.num_envs
         out = {"finished": np.zeros(n, dtype=np.bool_), "time": np.zeros(n),
                "distance": np.zeros(n), "energy_Wh": np.zeros(n), "m_per_Wh": np.zeros(n),
-               "format": np.full(n, None, dtype=object)}
+               "format": np.full(n, None, dtype=object),
+               "dnf_reason": np.full(n, None, dtype=object)}
         for j in idx:
             for k, v in self._cars.race(j).items():
                 out[k][j] = v

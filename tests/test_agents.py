@@ -178,8 +178,8 @@ def test_evaluate_cli_on_a_baseline_writes_table_and_files(tmp_path):
     assert rows["full"]["return"] == pytest.approx(s["reference"]["J_const"])
 
 
-def _fake_run(tmp_path, env_id="mvm_env/TimeTrial-v1"):
-    run = tmp_path / "ppo" / "TimeTrial-v1_1"
+def _fake_run(tmp_path, env_id="mvm_env/TimeTrial-v2"):
+    run = tmp_path / "ppo" / "TimeTrial-v2_1"
     run.mkdir(parents=True)
     (run / "config.yml").write_text(f"algo: ppo\nenv_id: {env_id}\nnormalize: true\n")
     return run
@@ -196,7 +196,7 @@ def test_evaluate_bad_inputs_are_clear(tmp_path):
     assert "did you mean 'traction'" in err(["tracton", "--no-plot"])
     run = _fake_run(tmp_path)
     msg = err([str(run), "--format", "Sprint", "--no-plot"])
-    assert "TimeTrial-v1.zip: model file not found" in msg
+    assert "TimeTrial-v2.zip: model file not found" in msg
     (run / "best_model.zip").write_bytes(b"garbage")
     assert "best_model.zip: corrupt model file" in err([str(run), "--no-plot"])
 

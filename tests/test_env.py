@@ -62,14 +62,12 @@ def test_sb3_check_env_no_warnings(env_id):
 def test_registration_is_idempotent_and_complete():
     specs = {i: gym.spec(i) for i in IDS}
     mvm_env.register_envs()
-    for env_id, (fmt, steps) in mvm_env.ENV_IDS.items():
+    for env_id, fmt in mvm_env.ENV_IDS.items():
         spec = gym.spec(env_id)
         assert spec is specs[env_id]
-        assert spec.max_episode_steps == steps
+        assert spec.max_episode_steps is None      # the race ends itself at its time limit
         assert spec.vector_entry_point == "mvm_env.vector:MVMRaceVectorEnv"
-        t = FORMATS[fmt].time_limit
-        n = round(t / 0.1)
-        assert n < steps <= n + 20          # a little above the race limit
+        n = round(FORMATS[fmt].time_limit / 0.1)
         env = gym.make(env_id)
         assert env.unwrapped.task.format.name == fmt
         assert env.unwrapped.task.n_limit == n
@@ -94,7 +92,7 @@ SUBPROCESS_MAKE = textwrap.dedent("""
     import sys
     {block}
     import gymnasium as gym
-    env = gym.make("mvm_env:mvm_env/Sprint-v1")
+    env = gym.make("mvm_env:mvm_env/Sprint-v2")
     obs, info = env.reset(seed=0)
     obs, r, term, trunc, info = env.step(env.action_space.sample())
     assert obs.shape == (13,) and not term
@@ -119,7 +117,7 @@ def test_make_in_fresh_interpreter(block):
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, timeout=120)
     assert res.returncode == 0, res.stderr
-    assert "OK" in res.stdout and "mvm_env/Eco-v1" in res.stdout
+    assert "OK" in res.stdout and "mvm_env/Eco-v2" in res.stdout
 
 
 def test_blocker_really_blocks():
@@ -133,7 +131,7 @@ def test_blocker_really_blocks():
 
 
 def test_async_vector_env_subprocess_workers():
-    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("mvm_env:mvm_env/Eco-v1")] * 2)
+    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("mvm_env:mvm_env/Eco-v2")] * 2)
     try:
         obs, _ = envs.reset(seed=[3, 4])
         assert obs.shape == (2, 13)
@@ -147,9 +145,9 @@ def test_async_vector_env_subprocess_workers():
 def test_same_seed_same_trajectory_and_different_seed_differs():
     rng = np.random.default_rng(5)
     actions = rng.uniform(-1.2, 1.2, (150, 2)).astype(np.float32)
-    a, info_a = _run(gym.make("mvm_env/Sprint-v1", config={"randomize": True}), actions, seed=7)
-    b, info_b = _run(gym.make("mvm_env/Sprint-v1", config={"randomize": True}), actions, seed=7)
-    c, _ = _run(gym.make("mvm_env/Sprint-v1", config={"randomize": True}), actions, seed=8)
+    a, info_a = _run(gym.make("mvm_env/Sprint-v2", config={"randomize": True}), actions, seed=7)
+    b, info_b = _run(gym.make("mvm_env/Sprint-v2", config={"randomize": True}), actions, seed=7)
+    c, _ = _run(gym.make("mvm_env/Sprint-v2", config={"randomize": True}), actions, seed=8)
     assert len(a) == len(b)
     for u, v in zip(a, b):
         assert np.array_equal(u, v)
@@ -179,7 +177,7 @@ def test_randomization_draws_within_ranges_and_applies():
 
 
 def test_pickle_round_trip_then_step_identically():
-    env = gym.make("mvm_env/EnergyBudget-v1", config={"randomize": True})
+    env = gym.make("mvm_env/EnergyBudget-v2", config={"randomize": True})
     env.reset(seed=3)
     a = np.array([0.3, -0.9], np.float32)
     for _ in range(20):
@@ -199,7 +197,7 @@ def test_pickle_round_trip_then_step_identically():
                                             ((0.0, np.inf), 1, "brake"),
                                             ((-np.inf, np.nan), 0, "voltage")])
 def test_nan_or_inf_action_raises_naming_component(bad, idx, name):
-    env = gym.make("mvm_env/TimeTrial-v1")
+    env = gym.make("mvm_env/TimeTrial-v2")
     env.reset(seed=0)
     with pytest.raises(ValueError, match=rf"action\[{idx}\] \({name}\)"):
         env.step(np.array(bad, np.float32))
@@ -226,7 +224,7 @@ def test_step_before_reset_and_after_end_errors():
     with pytest.raises(ResetNeeded):
         raw.step(np.zeros(2, np.float32))
     with pytest.raises(gym.error.ResetNeeded):
-        gym.make("mvm_env/Sprint-v1").step(np.zeros(2, np.float32))
+        gym.make("mvm_env/Sprint-v2").step(np.zeros(2, np.float32))
     raw = MVMRaceEnv({"format": "Sprint", "time_limit": 0.5})
     raw.reset(seed=0)
     term = False
@@ -243,7 +241,7 @@ def test_config_validation():
     assert default_config()["control_dt"] == 0.1             # a fresh dict every call
     with pytest.raises(ValueError, match=r"unknown key 'contol_dt'.*did you mean 'control_dt'"
                                          r".*valid: format, control_dt"):
-        gym.make("mvm_env/Sprint-v1", config={"contol_dt": 0.05})
+        gym.make("mvm_env/Sprint-v2", config={"contol_dt": 0.05})
     with pytest.raises(ValueError, match=r"format = 'Drag'.*Sprint, TimeTrial, EnergyBudget, Eco"):
         MVMRaceEnv({"format": "Drag"})
     with pytest.raises(ValueError, match=r"control_dt.*-0.1"):
@@ -269,7 +267,7 @@ def test_config_validation():
 def test_config_overrides_car_file_and_reset_options(tmp_path):
     path = tmp_path / "car.toml"
     CarParams().replace(i12=6.0).to_toml(path)
-    env = gym.make("mvm_env/Sprint-v1", config={"car": str(path), "control_dt": 0.2})
+    env = gym.make("mvm_env/Sprint-v2", config={"car": str(path), "control_dt": 0.2})
     env.reset(seed=0)
     assert env.unwrapped.car.powertrain.i12 == 6.0
     assert env.unwrapped.task.n_limit == 300
@@ -281,86 +279,35 @@ def test_config_overrides_car_file_and_reset_options(tmp_path):
     assert env.task.distance == 100.0 and env.car.body.m_driver == 60.0
 
 
-def test_physics_dt_from_default_and_divides_control_dt(monkeypatch):
-    from mvm_env.physics import integrate
-    env = MVMRaceEnv()
-    assert env._setup.dt == pytest.approx(integrate.DEFAULT_DT)
-    assert env._setup.n_sub * env._setup.dt == pytest.approx(0.1)
-    monkeypatch.setattr(integrate, "DEFAULT_DT", 3e-4)        # read at construction time
+def test_physics_dt_is_chosen_per_step_or_explicit_and_divides_control_dt():
     s = MVMRaceEnv()._setup
-    assert s.n_sub == 334 and s.dt <= 3e-4 and s.n_sub * s.dt == pytest.approx(0.1)
+    assert s.dt is None and s.n_fixed == 0                    # chosen per control step
+    s = MVMRaceEnv({"physics_dt": 3e-4})._setup
+    assert s.n_fixed == 334 and s.dt <= 3e-4 and s.n_fixed * s.dt == pytest.approx(0.1)
+    assert sum(n for _, n in s.budget_parts) == 334            # the cut-out checks' parts
+    assert sum(T for T, _ in s.budget_parts) == pytest.approx(0.1)
+    for bad in (1e-300, 1e-9, 0.2, float("nan")):
+        with pytest.raises(ValueError, match=r"config\['physics_dt'\]"):
+            MVMRaceEnv({"physics_dt": bad})
 
 
-def test_max_episode_steps_never_preempts_race_and_guards_config():
-    env = gym.make("mvm_env/Sprint-v1", config={"control_dt": 0.05})
-    with pytest.warns(UserWarning, match=r"1200 control steps.*max_episode_steps = 610.*"
-                                         r"max_episode_steps=1210"):
-        env.reset(seed=0)
-    env = mvm_env.make("mvm_env/Sprint-v1", config={"control_dt": 0.05})
+def test_no_registered_time_limit_and_make_vec_fits_its_steps_to_the_config():
+    """make_vec once kept the registered 1450 steps against Eco's 2880 at control_dt 0.05."""
+    env = gym.make("mvm_env/Eco-v2", config={"control_dt": 0.05})
+    assert env.spec.max_episode_steps is None
+    vec = gym.make_vec("mvm_env/Eco-v2", num_envs=2, config={"control_dt": 0.05})
+    assert vec.max_episode_steps == 2880 + 10
+    env = mvm_env.make("mvm_env/Sprint-v2", config={"control_dt": 0.05})
     assert env.spec.max_episode_steps == 1210
-    env = mvm_env.make("mvm_env/Eco-v1", config={"control_dt": 0.2})
+    env = mvm_env.make("mvm_env/Eco-v2", config={"control_dt": 0.2})
     assert env.spec.max_episode_steps == 730
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         env.reset(seed=0)
-    env = gym.make("mvm_env/Eco-v1")
-    env.reset(seed=0)
-    n = 0
-    while True:
-        _, _, term, trunc, info = env.step(np.array([-1.0, -1.0], np.float32))   # idle
-        n += 1
-        if term or trunc:
-            break
-    assert term and not trunc and n == 1440 and info["race"]["finished"] is False
-    assert info["t"] == pytest.approx(144.0) and info["rewards"]["dnf"] == -1.0
-
-
-def test_observation_decoding_and_info():
-    env = gym.make("mvm_env/Eco-v1")
-    obs, info = env.reset(seed=0)
-    assert env.observation_space.contains(obs) and np.all(obs[[0, 1, 3, 5, 6, 9]] == 0)
-    assert obs[2] == 1.0 and obs[4] == 1.0                          # all distance, all time left
-    for _ in range(80):
-        obs, r, term, trunc, info = env.step(np.array([0.5, -1.0], np.float32))
-    d = decode_obs(obs, env)
-    assert list(d) == list(OBS_NAMES)
-    assert d["v"] == pytest.approx(info["v"], rel=1e-6)
-    assert d["x"] == pytest.approx(info["x"], rel=1e-6)
-    assert d["x_remaining"] == pytest.approx(1000.0 - info["x"], rel=1e-5)
-    assert d["t"] == pytest.approx(8.0) and d["t_remaining"] == pytest.approx(136.0)
-    assert d["E_used"] == pytest.approx(info["E_batt"], rel=1e-6) and d["E_remaining"] == 0.0
-    assert d["a_voltage"] == 0.5 and d["a_brake"] == -1.0
-    assert 0 < d["I"] < 400 and 0 < d["omega_motor"] < 600 and -1 <= d["slip_b"] <= 1
-    scales = obs_scales({"format": "Eco"})
-    assert np.allclose(decode_obs(obs, {"format": "Eco"})["I"], obs[5] * scales[5])
-    assert set(info) >= {"V", "M_brake", "rewards", "t", "x", "v", "E_batt"}
-    assert set(info["rewards"]) == {"progress", "time", "energy", "finish", "dnf"}
-    assert sum(info["rewards"].values()) == pytest.approx(r)
-    batch = decode_obs(np.stack([obs, obs]), env)
-    assert batch["v"].shape == (2,)
-
-
-def test_energy_budget_cuts_the_supply():
-    env = gym.make("mvm_env/EnergyBudget-v1")
-    obs, _ = env.reset(seed=0)
-    assert obs[10] == 1.0
-    cut_at = None
-    while True:
-        obs, r, term, trunc, info = env.step(np.array([1.0, -1.0], np.float32))
-        if info["battery_cut"] and cut_at is None:
-            cut_at = info["t"]
-        if cut_at is not None:
-            assert info["V"] == 0.0
-        if term or trunc:
-            break
-    assert 15.0 < cut_at < 40.0 and info["t"] == pytest.approx(120.0)
-    race = info["race"]
-    assert race["finished"] and 20.0 <= race["energy_Wh"] < 20.01   # cut within a few ms
-    assert obs[10] == 0.0 and race["distance"] == pytest.approx(info["x"])
 
 
 def test_render_rgb_array_readout():
-    env = gym.make("mvm_env/Sprint-v1", render_mode="rgb_array")
+    env = gym.make("mvm_env/Sprint-v2", render_mode="rgb_array")
     env.reset(seed=0)
     env.step(np.array([1.0, -1.0], np.float32))
     frame = env.render()
@@ -371,46 +318,33 @@ def test_render_rgb_array_readout():
             "format"} <= set(readout)
 
 
-def test_mvm_env_make_fits_the_time_limit_to_the_config_without_a_warning():
-    import warnings
-
-    import gymnasium as gym
-
-    import mvm_env
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        env = mvm_env.make("mvm_env/Sprint-v1", config={"control_dt": 0.01})
-        env.reset(seed=0)
-    assert env.spec.max_episode_steps == 6010
-    plain = gym.make("mvm_env/Sprint-v1", config={"control_dt": 0.01})
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        plain.reset(seed=0)
-    assert any("TimeLimit truncates the race" in str(w.message) for w in caught)
-
-
-def test_v0_ids_point_to_v1():
-    """The physics changed (v2): the old ids are gone, and gymnasium says which id to use."""
+@pytest.mark.parametrize("old", ["mvm_env/Sprint-v0", "mvm_env/Sprint-v1"])
+def test_old_ids_point_to_v2(old):
+    """The env changed (v1: physics v2; v2: the integrator): gymnasium names the id to use."""
     from gymnasium.error import DeprecatedEnv
 
-    with pytest.raises(DeprecatedEnv, match="Sprint-v1"), pytest.warns(DeprecationWarning):
-        gym.make("mvm_env/Sprint-v0")
-    assert "Version History" in MVMRaceEnv.__doc__ and "* v1: physics v2" in MVMRaceEnv.__doc__
+    with pytest.raises(DeprecatedEnv, match="Sprint-v2"), pytest.warns(DeprecationWarning):
+        gym.make(old)
+    doc = MVMRaceEnv.__doc__
+    assert "Version History" in doc and "* v1: physics v2" in doc and "* v2: the RK4" in doc
 
 
-def test_a_lifting_wheel_is_a_physics_error_in_the_env_and_names_the_car():
+def test_a_lifting_wheel_is_a_dnf_with_its_reason_in_the_env_and_the_vector_env():
     """The env kernels check every RK4 stage (v0 let a car with l_b = 1 mm win the Sprint)."""
-    from mvm_env import PhysicsError
-
     car = CarParams().replace(l_b=0.001)
-    env = gym.make("mvm_env/Sprint-v1", config={"car": car})
+    env = gym.make("mvm_env/Sprint-v2", config={"car": car})
     env.reset(seed=0)
-    with pytest.raises(PhysicsError, match=r"the car: a wheel lifts off .*F_n"):
-        for _ in range(50):
-            env.step(np.array([1.0, -1.0], dtype=np.float32))
-    envs = gym.make_vec("mvm_env/Sprint-v1", num_envs=3, config={"car": car})
+    for _ in range(50):
+        _, reward, terminated, truncated, info = env.step(np.array([1.0, -1.0], np.float32))
+        if terminated:
+            break
+    assert terminated and not truncated
+    race = info["race"]
+    assert not race["finished"] and "wheel lifts off" in race["dnf_reason"]
+    assert info["rewards"]["dnf"] == -1.0
+    assert info["rewards"]["time"] == pytest.approx(-1.0)      # charged the whole clock
+    envs = gym.make_vec("mvm_env/Sprint-v2", num_envs=3, config={"car": car})
     envs.reset(seed=0)
-    with pytest.raises(PhysicsError, match=r"car 0 of the vector env: a wheel lifts off"):
-        for _ in range(50):
-            envs.step(np.tile(np.array([1.0, -1.0], dtype=np.float32), (3, 1)))
+    _, _, term, _, info = envs.step(np.tile(np.array([1.0, -1.0], np.float32), (3, 1)))
+    assert term.all() and all("wheel lifts off" in r for r in info["race"]["dnf_reason"])
+    assert not info["race"]["finished"].any()

@@ -15,7 +15,7 @@ def test_commands_train_resume_or_restart(tmp_path):
     (run / "checkpoints" / "rl_model_64_steps.zip").write_bytes(b"PK")
     assert "--resume" in X._command(tmp_path, 1, "ppo", "Eco", [])
     assert not X._finished(run, "Eco")
-    (run / "Eco-v1.zip").write_bytes(b"PK")
+    (run / "Eco-v2.zip").write_bytes(b"PK")
     assert X._finished(run, "Eco")
 
 

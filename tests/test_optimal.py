@@ -77,9 +77,9 @@ def test_casadi_interval_matches_simulator():
     m = CasadiModel(params)
     V = np.array([50.9, 30.0, 0.0, 50.9, 12.0])
     M = np.array([0.0, 0.0, 200.0, 0.0, 0.0])
-    tel = simulate(0.5, V, M, params=params, control_dt=0.1, record_dt=0.1)
-    ref = tel.states[:, list(LAYOUT_INDEX)]
     from mvm_env.physics import DEFAULT_DT
+    tel = simulate(0.5, V, M, params=params, control_dt=0.1, record_dt=0.1, dt=DEFAULT_DT)
+    ref = tel.states[:, list(LAYOUT_INDEX)]
     n_sub = int(round(0.1 / DEFAULT_DT))
     got = m.simulate(np.zeros(6), V, M, n_sub=n_sub, dt=0.1 / n_sub)   # from exact rest
     rel = np.abs(got - ref) / np.maximum(np.abs(ref), FLOOR)
@@ -105,9 +105,13 @@ def test_cached_optimum_replays_to_its_score(fmt):
     res = load_optimum(fmt)
     assert res["params_hash"] == params_hash(CarParams())
     spec = RaceSpec(**res["spec"])
-    race = replay(res["V"], res["M_brake"], spec)
+    from mvm_env.physics import DEFAULT_DT
+    race = replay(res["V"], res["M_brake"], spec, dt=DEFAULT_DT)   # the optimum's integrator
     assert race["finished"]
     assert race["objective"] == pytest.approx(res["J_star"], rel=1e-9)
+    # the env's default step (chosen per control step) scores it the same to ~1e-8
+    assert replay(res["V"], res["M_brake"], spec)["objective"] == pytest.approx(
+        res["J_star"], rel=1e-7)
     # the optimum is at least as good as full voltage (where full voltage is a valid race)
     imp = res["improvement_vs_full_voltage"]
     assert imp is None or imp > -1e-9

@@ -313,7 +313,7 @@ def test_batch_kernel_bit_identical_to_single(batch):
 def test_simulate_equals_rk4_advance():
     """run_schedule (inside simulate) integrates exactly like rk4_advance."""
     p = CarParams().replace(i12=6.0)
-    tel = simulate(0.3, V_FULL, 10.0, params=p, control_dt=0.1)
+    tel = simulate(0.3, V_FULL, 10.0, params=p, control_dt=0.1, dt=DEFAULT_DT)
     y = np.zeros(N_STATE)
     rk4_advance(y, V_FULL, 10.0, *pack(p), DEFAULT_DT, round(0.3 / DEFAULT_DT))
     assert np.array_equal(tel.states[-1], y)

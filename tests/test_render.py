@@ -240,7 +240,7 @@ def test_record_video_records_a_race_episode(tmp_path):
 
     import mvm_env  # noqa: F401  (registers the ids)
 
-    env = gym.make("mvm_env/Sprint-v1", render_mode="rgb_array", config={"distance": 20.0})
+    env = gym.make("mvm_env/Sprint-v2", render_mode="rgb_array", config={"distance": 20.0})
     env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda e: True)
     env.reset(seed=0)
     steps, done = 0, False

@@ -34,7 +34,7 @@ def _episode_return(venv, actions_fn):
 def test_zero_correction_drives_the_base_exactly():
     base = get_baseline("traction", "Sprint", tune_missing=False)   # shipped tuning
     want = rollout(base, {"format": "Sprint"}, seeds=[0])
-    venv = ResidualVecEnv(make_sb3_vec_env("mvm_env/Sprint-v1", n_envs=1, seed=0), base, 0.2)
+    venv = ResidualVecEnv(make_sb3_vec_env("mvm_env/Sprint-v2", n_envs=1, seed=0), base, 0.2)
     got, info = _episode_return(venv, lambda obs: np.zeros((1, 2), np.float32))
     assert got == pytest.approx(float(want["return"][0]), abs=1e-5)
     assert info["race"]["finished"]

@@ -78,7 +78,9 @@ def test_audit_closes_on_a_hilly_cornering_circuit(silesia_run):
     tel = silesia_run
     audit = tel.energy_audit()
     assert tel.lap.max() >= 1 and np.abs(tel.grade).max() > 0.005 and tel.kappa.max() > 0.04
-    assert audit.residual_rel < 1e-9, audit.table()
+    # the step chosen per control period (up to 5 ms) leaves 5e-8 (1e-13 at DEFAULT_DT): the
+    # kinetic energy is the state's, the losses RK4 quadratures of the powers
+    assert audit.residual_rel < 2e-7, audit.table()
     for name, value in audit.losses.items():
         assert value >= -1e-9, f"{name} = {value} J"
     for name in ("P_cu", "P_rbatt", "P_res", "P_chain", "P_slipf", "P_slipb", "P_rollf",

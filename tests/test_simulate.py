@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mvm_env import CarParams, simulate
-from mvm_env.physics import OUTPUT_NAMES, STATE_NAMES
+from mvm_env.physics import DEFAULT_DT, OUTPUT_NAMES, STATE_NAMES
 from mvm_env.simulate import TELEMETRY_FIELDS
 
 V_FULL = 50.9
@@ -27,7 +27,8 @@ def _at(tel, name, t):
 
 # --- 4. sanity figures of PARAMETERS.md (full voltage, i12 = 8) ------------------------------
 
-# Deterministic figures at DEFAULT_DT, pinned tightly (any change to the physics moves them):
+# Deterministic figures, pinned tightly (any change to the physics moves them); the step chosen
+# per control interval and DEFAULT_DT agree on them to < 2e-6:
 # v at 1, 3, 8 s [m/s]; t(50, 100, 200 m) [s]; top speed [m/s]; x and E_batt [Wh] after 60 s.
 PINNED = {
     "paper": ((4.628413, 8.713421, 12.323872), (6.274437, 10.306283, 17.470327), 15.531313,
@@ -114,14 +115,26 @@ def test_telemetry_fields_exist_with_right_length():
 
 
 def test_record_dt_subsamples_the_same_run():
+    """At a fixed step every record_dt samples one run; with the step chosen per control
+    interval, record_dt >= control_dt does too, and a finer one (which rounds the step count
+    up to a multiple of its samples) agrees to the integrator's accuracy."""
     V = lambda t: V_FULL if t < 0.5 else 20.0
-    fine = simulate(1.0, V, control_dt=0.1, record_dt=0.01)
-    for record_dt in (0.05, 0.2, 0.5, 0.3):
-        coarse = simulate(1.0, V, control_dt=0.1, record_dt=record_dt)
-        k = round(record_dt / 0.01)
-        assert np.array_equal(coarse.states, fine.states[::k]), record_dt
-        assert np.array_equal(coarse.outputs, fine.outputs[::k]), record_dt
-        assert np.allclose(coarse.t, fine.t[::k])
+    for dt in (DEFAULT_DT, None):
+        fine = simulate(1.0, V, control_dt=0.1, record_dt=0.01, dt=dt)
+        base = simulate(1.0, V, control_dt=0.1, dt=dt)
+        for record_dt in (0.05, 0.2, 0.5, 0.3):
+            coarse = simulate(1.0, V, control_dt=0.1, record_dt=record_dt, dt=dt)
+            k = round(record_dt / 0.01)
+            assert np.allclose(coarse.t, fine.t[::k])
+            if record_dt >= 0.1:
+                m = round(record_dt / 0.1)
+                assert np.array_equal(coarse.states, base.states[::m]), record_dt
+                assert np.array_equal(coarse.outputs, base.outputs[::m]), record_dt
+            if dt is not None:
+                assert np.array_equal(coarse.states, fine.states[::k]), record_dt
+                assert np.array_equal(coarse.outputs, fine.outputs[::k]), record_dt
+            else:
+                assert np.abs(coarse.v - fine.v[::k]).max() < 1e-6, record_dt
 
 
 def test_to_csv_header_and_rows(tmp_path):
@@ -173,11 +186,17 @@ def test_schedule_forms_agree():
     (dict(voltage=10.0, brake_torque=600.0),
      r"brake_torque\[0\] = 600\.0 N\*m .*\[0\.0, 550\.0\] N\*m"),
     (dict(voltage=10.0, brake_torque=np.full(3, 1.0)), r"brake_torque: an array schedule"),
-    (dict(voltage=10.0, control_dt=0.00015), (r"control_dt = 0\.00015 s must be a positive "
-                                              r"multiple of dt = 0\.0002 s")),
-    (dict(voltage=10.0, record_dt=0.00025), r"record_dt = 0\.00025 s must be a positive multiple"),
-    (dict(voltage=10.0, dt=0.0), r"dt = 0\.0 s: must be > 0"),
-    (dict(voltage=10.0, dt=math.nan), r"dt = nan s: must be > 0"),
+    (dict(voltage=10.0, control_dt=0.00015, dt=2e-4),
+     r"dt = 0\.0002 s: must be None \(a step per control interval\) or in \[1e-06, control_dt"),
+    (dict(voltage=10.0, control_dt=0.0003, dt=2e-4),
+     r"control_dt = 0\.0003 s must be a positive multiple of dt = 0\.0002 s"),
+    (dict(voltage=10.0, record_dt=0.004, dt=3e-4, control_dt=0.012),
+     r"record_dt = 0\.004 s must be a positive multiple of dt = 0\.0003 s"),
+    (dict(voltage=10.0, record_dt=0.0003), r"control_dt = 0\.01 s must be a positive multiple"
+                                           r" of record_dt = 0\.0003 s"),
+    (dict(voltage=10.0, dt=0.0), r"dt = 0\.0 s: must be None"),
+    (dict(voltage=10.0, dt=math.nan), r"dt = nan s: must be None"),
+    (dict(voltage=10.0, dt=1e-300), r"dt = 1e-300 s: must be None"),
 ])
 def test_simulate_rejects_bad_schedules(kwargs, pattern):
     with pytest.raises(ValueError, match=pattern):
@@ -218,7 +237,7 @@ def test_paper_forms_reproduce_the_v1_code():
                        params=P(), control_dt=0.1),
     }
     for name, kw in cases.items():
-        tel = simulate(record_dt=0.1, **kw)
+        tel = simulate(record_dt=0.1, dt=DEFAULT_DT, **kw)       # v1's fixed step
         new = np.column_stack([tel.t, tel.x, tel.v, tel.omega_f, tel.omega_b, tel.I, tel.E_batt,
                                tel.N_b])
         old = ref[name][:, :8]

@@ -38,13 +38,13 @@ def ppo_run(tmp_path_factory):
 
 
 def test_ppo_run_folder_has_the_zoo_layout(ppo_run):
-    for f in ("Sprint-v1.zip", "best_model.zip", "vecnormalize.pkl", "vecnormalize_best.pkl",
+    for f in ("Sprint-v2.zip", "best_model.zip", "vecnormalize.pkl", "vecnormalize_best.pkl",
               "config.yml", "command.txt", "evaluations.npz"):
         assert (ppo_run / f).stat().st_size > 0, f
     assert list((ppo_run / "checkpoints").glob("rl_model_*_steps.zip"))
     assert list((ppo_run / "tb").iterdir())
     cfg = yaml.safe_load((ppo_run / "config.yml").read_text())
-    assert cfg["env_id"] == "mvm_env/Sprint-v1" and cfg["hyperparams"]["n_steps"] == 32
+    assert cfg["env_id"] == "mvm_env/Sprint-v2" and cfg["hyperparams"]["n_steps"] == 32
     ev = np.load(ppo_run / "evaluations.npz")
     assert len(ev["timesteps"]) >= 1
 
@@ -72,7 +72,7 @@ def test_save_load_round_trip_gives_the_same_actions(ppo_run):
 
     venv = F.make_envs("Sprint", 1, SHORT)
     vn = VecNormalize.load(str(ppo_run / "vecnormalize.pkl"), venv)
-    model = PPO.load(ppo_run / "Sprint-v1.zip", device="cpu")
+    model = PPO.load(ppo_run / "Sprint-v2.zip", device="cpu")
     obs = np.random.default_rng(0).uniform(0, 1, (6, 13)).astype(np.float32)
     want, _ = model.predict(vn.normalize_obs(obs), deterministic=True)
     pol = load_sb3_policy(ppo_run, which="final")
@@ -96,7 +96,7 @@ def test_resume_continues_the_step_count(tmp_path):
 
 def test_hyperparams_yaml_and_overrides():
     for algo in ("ppo", "sac", "td3"):
-        hp = F.load_hyperparams(algo, "mvm_env/Sprint-v1")
+        hp = F.load_hyperparams(algo, "mvm_env/Sprint-v2")
         assert {"n_envs", "n_timesteps", "policy", "normalize"} <= set(hp)
         zoo, kw = F.split_hyperparams(algo, hp)
         assert isinstance(kw["policy_kwargs"], dict)

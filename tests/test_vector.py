@@ -22,7 +22,7 @@ def _policy(rng, n, steps):
 
 def _compare_single_vs_vector(config, max_steps, steps, seed):
     """Single gym.make env (TimeLimit) vs num_envs=1 vector env, through next-step autoreset."""
-    single = gym.make("mvm_env/Sprint-v1", config=config, max_episode_steps=max_steps)
+    single = gym.make("mvm_env/Sprint-v2", config=config, max_episode_steps=max_steps)
     vec = MVMRaceVectorEnv(1, config, race_format="Sprint", max_episode_steps=max_steps)
     actions = _policy(np.random.default_rng(seed), 1, steps)
     o1, i1 = single.reset(seed=seed)
@@ -88,9 +88,9 @@ def test_vector_matches_n_single_envs_and_parallel_kernel():
 
 
 def test_make_vec_uses_vector_entry_point_and_auto_parallel():
-    envs = gym.make_vec("mvm_env/Eco-v1", num_envs=3, config={"control_dt": 0.2})
+    envs = gym.make_vec("mvm_env/Eco-v2", num_envs=3, config={"control_dt": 0.2})
     assert isinstance(envs.unwrapped, MVMRaceVectorEnv)
-    assert envs.unwrapped.max_episode_steps == 1450    # the registered value is passed on
+    assert envs.unwrapped.max_episode_steps == 730     # fitted to the config (144 s / 0.2 s + 10)
     assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
     obs, _ = envs.reset(seed=0)
     assert obs.shape == (3, 13) and envs.unwrapped.kernel == "batch"
@@ -155,7 +155,7 @@ def test_sb3_adapter_matches_dummy_vec_env():
 
     n, steps = 3, 330
     cfg = {"randomize": True, "distance": 50.0}
-    dummy = DummyVecEnv([lambda: gym.make("mvm_env/Sprint-v1", config=cfg,
+    dummy = DummyVecEnv([lambda: gym.make("mvm_env/Sprint-v2", config=cfg,
                                           max_episode_steps=78) for _ in range(n)])
     ours = MVMRaceSB3VecEnv(n, cfg, race_format="Sprint", max_episode_steps=78)
     dummy.seed(21)
@@ -188,7 +188,7 @@ def test_sb3_adapter_works_with_vec_wrappers():
 
     from agents.sb3_vec_env import make_sb3_vec_env
 
-    venv = VecNormalize(make_sb3_vec_env("mvm_env:mvm_env/Eco-v1", n_envs=2, seed=0,
+    venv = VecNormalize(make_sb3_vec_env("mvm_env:mvm_env/Eco-v2", n_envs=2, seed=0,
                                          config={"control_dt": 0.5}))
     obs = venv.reset()
     assert obs.shape == (2, 13)

@@ -20,19 +20,19 @@ default: &ars_default
   delta_std: 0.003
   zero_policy: true
 
-mvm_env/Sprint-v1:
+mvm_env/Sprint-v2:
   <<: *ars_default
 
-mvm_env/TimeTrial-v1:
+mvm_env/TimeTrial-v2:
   <<: *ars_default
   n_timesteps: !!float 6e5
 
-mvm_env/EnergyBudget-v1:   # 1200-step episodes: 8 directions per update keep it affordable
+mvm_env/EnergyBudget-v2:   # 1200-step episodes: 8 directions per update keep it affordable
   <<: *ars_default
   n_timesteps: !!float 6e5
   n_delta: 8
 
-mvm_env/Eco-v1:   # a smoother race than the launch ones: larger perturbations and steps
+mvm_env/Eco-v2:   # a smoother race than the launch ones: larger perturbations and steps
   <<: *ars_default
   n_timesteps: !!float 1e6
   delta_std: 0.01

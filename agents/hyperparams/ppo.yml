@@ -28,21 +28,21 @@ default: &ppo_default
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-4.6, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
-mvm_env/Sprint-v1:
+mvm_env/Sprint-v2:
   <<: *ppo_default
 
-mvm_env/TimeTrial-v1:
+mvm_env/TimeTrial-v2:
   <<: *ppo_default
   n_timesteps: !!float 3e5
   n_steps: 256
 
-mvm_env/EnergyBudget-v1:
+mvm_env/EnergyBudget-v2:
   <<: *ppo_default
   n_timesteps: !!float 3e5
   n_steps: 256
   gamma: 0.9995
 
-mvm_env/Eco-v1:
+mvm_env/Eco-v2:
   <<: *ppo_default
   n_timesteps: !!float 3e5
   n_steps: 256

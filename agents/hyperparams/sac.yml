@@ -29,16 +29,16 @@ default: &sac_default
   ent_coef: auto_0.001
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-mvm_env/Sprint-v1:
+mvm_env/Sprint-v2:
   <<: *sac_default
 
-mvm_env/TimeTrial-v1:
+mvm_env/TimeTrial-v2:
   <<: *sac_default
 
-mvm_env/EnergyBudget-v1:
+mvm_env/EnergyBudget-v2:
   <<: *sac_default
   gamma: 0.9995
 
-mvm_env/Eco-v1:
+mvm_env/Eco-v2:
   <<: *sac_default
   gamma: 0.9995

@@ -16,5 +16,5 @@ default: &td3_default
   noise_std: 0.1
   policy_kwargs: "dict(net_arch=[64, 64])"
 
-mvm_env/Sprint-v1:
+mvm_env/Sprint-v2:
   <<: *td3_default

@@ -16,5 +16,5 @@ default: &tqc_default
   top_quantiles_to_drop_per_net: 2
   policy_kwargs: "dict(net_arch=[64, 64], n_critics=2)"
 
-mvm_env/Sprint-v1:
+mvm_env/Sprint-v2:
   <<: *tqc_default

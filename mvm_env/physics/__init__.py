@@ -3,7 +3,9 @@
 motor (X, XII) · chopper (the battery behind an averaged buck converter) · powertrain
 (omega_b = omega_motor / i12, XI) · front_wheels (I-III) · rear_wheels (IV-VI) · body (VII-IX,
 the body couple) · tyre (slip, Pacejka) · air · rolling · road (grade, curvature at x) ·
-derivatives (the composed right-hand side and the load-transfer loop) · integrate (RK4).
+derivatives (the composed right-hand side and the load-transfer loop) · rk4 (one step) ·
+step_size (the step per control period) · audit (the energy balance a period must close) ·
+integrate (the drivers).
 
 Glossary (SI units): x distance [m]; v_s, a_s vehicle speed [m/s] and acceleration [m/s^2];
 omega_f, omega_b, eps_f, eps_b front/back wheel angular speed [rad/s] and acceleration
@@ -38,9 +40,12 @@ def _drop_stale_numba_cache():
 _drop_stale_numba_cache()
 
 from .integrate import (DEFAULT_DT, evaluate, rk4_advance, rk4_advance_batch,
-                        rk4_advance_batch_parallel, rk4_step, run_schedule)
+                        rk4_advance_batch_parallel, rk4_period, rk4_period_batch,
+                        rk4_period_batch_parallel, run_schedule)
+from .rk4 import rk4_step
 from .layout import N_OUT, N_PARAM, N_STATE, OUTPUT_NAMES, STATE_NAMES, pack
 
 __all__ = ["DEFAULT_DT", "evaluate", "rk4_advance", "rk4_advance_batch",
-           "rk4_advance_batch_parallel", "rk4_step", "run_schedule", "N_OUT", "N_PARAM",
+           "rk4_advance_batch_parallel", "rk4_period", "rk4_period_batch",
+           "rk4_period_batch_parallel", "rk4_step", "run_schedule", "N_OUT", "N_PARAM",
            "N_STATE", "OUTPUT_NAMES", "STATE_NAMES", "pack"]

@@ -1,94 +1,178 @@
-"""Fixed-step RK4: single-car step/advance, a batch kernel over N cars, a recording driver.
+"""The integrator's drivers: one control period (fixed step or a step chosen from the state),
+single-car and batch kernels over N cars, and a recording driver for ``simulate``.
 
-After each step the non-negativity of v, omega_f, omega_b and I is enforced (a wheel or car
-that reaches rest within a step stops there); the tiny kinetic energy this removes is booked
-in E_stick so the energy audit stays honest. All kernels share ``rk4_step``, so a car advanced
-alone or inside a batch gives bit-identical results.
+Per period, with the step chosen (``n_fixed = 0``; step_size.py): the period is integrated at
+T / n; it is redone on a finer step if a step's stage ratio leaves RK4's stability region,
+if the period's energy audit fails (audit.py: down to the smallest step H_MIN before it
+stands), or if it meets a fault (reported once the default step, or a finer one, confirms it). With an explicit step
+(``n_fixed > 0``) the period is integrated once at T / n_fixed, and a step beyond the
+stability limit at the period's start (F_STEP) or a failed audit (F_AUDIT) is a fault.
 """
-
-import math
 
 import numpy as np
 from numba import njit, prange
 
+from .audit import audit_fails
 from .derivatives import rhs, rhs_state
-from .layout import (E_STICK, F_NONFINITE, FAULT, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, P_I12,
-                     P_J_B, P_J_F, P_J_R, P_M0, P_M_B, P_M_F, V_S, X)
-from .motor import dynamic_inductance
+from .layout import F_AUDIT, F_STEP, F_STIFF, FAULT, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, V_S
+from .rk4 import V_STICK, rk4_step  # noqa: F401  (V_STICK: re-exported for the models)
+from .step_size import (H_MIN, M_SHADOW, STAB_LIMIT, damped_radius, error_ratio, refine,
+                        stable_steps, stage_ratio)
 
-DEFAULT_DT = 2e-4   # [s] python -m mvm_env.study (physics v2): see docs/physics.md for the errors;
-# 2.9x below RK4's limit braking to rest at the front axle's v <= v_eps
-# smallest normal float64: a speed or current decaying towards rest (v_eps slip, L/R decay)
-# would otherwise sit at a subnormal value forever, which makes every later step ~2x slower
-_TINY = 2.2250738585072014e-308
-# below this speed a car whose wheels are both held stops (Karnopp stick band): with the slip
-# floor v_eps the last creep would otherwise decay exponentially and never reach rest
-V_STICK = 1e-3      # [m/s]
+DEFAULT_DT = 2e-4   # [s] the explicit step's default: python -m mvm_env.study (physics v2) and
+# docs/physics.md; 2.9x below RK4's limit braking to rest at the front axle's v <= v_eps
+N_REDO = 6          # finer passes of one period before its fault stands (x4 each)
 
 
 @njit(cache=True)
-def _project(y, p, tab, a0):
-    removed = 0.0
-    if y[V_S] < _TINY:
-        removed += 0.5 * (p[P_M0] + p[P_M_F] + p[P_M_B]) * y[V_S] ** 2
-        y[V_S] = 0.0
-    if y[OMEGA_F] < _TINY:
-        removed += 0.5 * p[P_J_F] * y[OMEGA_F] ** 2
-        y[OMEGA_F] = 0.0
-    if y[OMEGA_B] < _TINY:
-        removed += 0.5 * (p[P_J_B] + p[P_J_R] * p[P_I12] ** 2) * y[OMEGA_B] ** 2
-        y[OMEGA_B] = 0.0
-    if y[OMEGA_F] == 0.0 and y[OMEGA_B] == 0.0 and 0.0 < y[V_S] < V_STICK and a0 <= 0.0:
-        removed += 0.5 * (p[P_M0] + p[P_M_F] + p[P_M_B]) * y[V_S] ** 2
-        y[V_S] = 0.0
-    if y[I_M] < _TINY:
-        removed += 0.5 * dynamic_inductance(0.0, tab) * y[I_M] ** 2
-        y[I_M] = 0.0
-    y[E_STICK] += removed
+def _run(y, V, M_brake, p, tab, h, n, guard, k, yt, o, m, Y_rec, O_rec, r, V_out, M_out,
+         i0=0, i1=-1):
+    """Steps i0..i1-1 (default all) of n steps of h, recording m rows from row r at every
+    n / m steps (m = 0: none). Returns 0, or i + 1 if the guard tripped after step i (a stage
+    ratio beyond STAB_LIMIT)."""
+    every = n // m if m > 0 else n + 1
+    for i in range(i0, n if i1 < 0 else i1):
+        if y[FAULT] != 0.0:
+            return 0
+        rk4_step(y, V, M_brake, p, tab, h, k, yt, o)
+        if guard and stage_ratio(k) > STAB_LIMIT:
+            return i + 1
+        if (i + 1) % every == 0:
+            q = r + (i + 1) // every - 1
+            last = q == r + m - 1
+            rhs(y, V_out if last else V, M_out if last else M_brake, p, tab, yt, O_rec[q])
+            Y_rec[q] = y
+    return 0
 
 
 @njit(cache=True)
-def rk4_step(y, V, M_brake, p, tab, dt, k, yt, o):
-    """Advance y in place by one RK4 step; k is (4, N_STATE) and yt (N_STATE,) scratch (o unused).
+def _unstable(y, V, M_brake, p, tab, h):
+    """True if a step h leaves RK4's stability region at state y (the state's own fault, if
+    any, set aside for the look)."""
+    f = y[FAULT]
+    y[FAULT] = 0.0
+    f0 = np.empty(N_STATE)
+    rhs_state(y, V, M_brake, p, tab, f0)
+    out = h * damped_radius(y, V, M_brake, p, tab, f0) > STAB_LIMIT
+    y[FAULT] = f
+    return out
 
-    A fault met at any stage (layout.FAULT_NAMES), or a non-finite result, is recorded in
-    y[FAULT] (the first one is kept); the drivers stop advancing a car with a fault.
+
+@njit(cache=True)
+def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out):
+    """rk4_period, recording m evenly spaced rows from row r (the step count a multiple of m;
+    the last row's outputs with the inputs V_out, M_out that act from there)."""
+    if y[FAULT] != 0.0:
+        return 0
+    k = np.empty((4, N_STATE))
+    yt = np.empty(N_STATE)
+    o = np.empty(N_OUT)
+    y0 = y.copy()
+    if n_fixed > 0:
+        h = T / n_fixed
+        if _unstable(y, V, M_brake, p, tab, h):
+            y[FAULT] = F_STEP
+            return 0
+        i = 0
+        while True:          # a tripped guard is checked against the eigenvalues there
+            i = _run(y, V, M_brake, p, tab, h, n_fixed, True, k, yt, o, m, Y_rec, O_rec, r,
+                     V_out, M_out, i)
+            if i == 0 or _unstable(y, V, M_brake, p, tab, h):
+                break
+        if i > 0 or (y[FAULT] != 0.0 and _unstable(y, V, M_brake, p, tab, h)):
+            y[FAULT] = F_STEP            # a fault met on an unstable step is the step's
+            return n_fixed
+        if y[FAULT] == 0.0 and audit_fails(y0, y, p, tab):
+            y[FAULT] = F_AUDIT
+        return n_fixed
+    g = max(m, 1)
+    n, P_batt = stable_steps(y, V, M_brake, p, tab, T)
+    if n == 0:
+        y[FAULT] = F_STIFF
+        return 0
+    n_max = g * int(np.ceil(T / H_MIN / g))
+    n_confirm = int(np.ceil(T / DEFAULT_DT - 1e-9))
+    # accuracy refines down to DEFAULT_DT (a quarter of it from exact rest), no further: below
+    # it the error is made at the kinks (tables, holds, the slip floor), once per crossing,
+    # O(h^2), and whole races already meet 1e-6 m/s there (docs/physics.md, the integrator)
+    at_rest = y0[V_S] == 0.0 and y0[OMEGA_F] == 0.0 and y0[OMEGA_B] == 0.0 and y0[I_M] == 0.0
+    n_acc = n_confirm * (4 if at_rest else 1)
+    shadow = np.empty(N_STATE)
+    for attempt in range(N_REDO + 8):
+        n = min(g * ((n + g - 1) // g), n_max)
+        h = T / n
+        # the first 1 + M_SHADOW steps, and a shadow run whose first step is two halves
+        j = min(n, 1 + M_SHADOW) if n < n_acc else 0
+        shadow[:] = y0
+        if j > 0:
+            rk4_step(shadow, V, M_brake, p, tab, 0.5 * h, k, yt, o)
+            rk4_step(shadow, V, M_brake, p, tab, 0.5 * h, k, yt, o)
+        for _ in range(j - 1):
+            rk4_step(shadow, V, M_brake, p, tab, h, k, yt, o)
+        stable = _run(y, V, M_brake, p, tab, h, n, True, k, yt, o, m, Y_rec, O_rec, r, V_out,
+                      M_out, 0, j) == 0
+        if j > 0 and stable and y[FAULT] == 0.0 and shadow[FAULT] == 0.0:
+            ratio = error_ratio(y, shadow, h, P_batt)
+            if ratio > 1.0:
+                y[:] = y0
+                n = min(refine(n, ratio), n_acc)
+                continue
+        if stable and y[FAULT] == 0.0:
+            stable = _run(y, V, M_brake, p, tab, h, n, True, k, yt, o, m, Y_rec, O_rec, r,
+                          V_out, M_out, j, n) == 0
+        if stable and y[FAULT] == 0.0 and audit_fails(y0, y, p, tab):
+            y[FAULT] = F_AUDIT
+        if stable and (y[FAULT] == 0.0 or (n >= n_confirm and y[FAULT] != F_AUDIT)):
+            return n
+        if n >= n_max:
+            if y[FAULT] == 0.0:
+                y[FAULT] = F_STIFF
+            return n
+        y[:] = y0
+        n = min(max(4 * n, n_confirm if stable else 0), n_max)
+    y[FAULT] = F_STIFF                   # no pass stood: never return a period not integrated
+    return n
+
+
+@njit(cache=True)
+def rk4_period(y, V, M_brake, p, tab, T, n_fixed):
+    """Advance y in place over one control period T [s] at constant V and M_brake.
+
+    n_fixed > 0: n_fixed steps of T / n_fixed; 0: the step chosen per period. Returns the
+    number of steps of the pass that stands (0 for a car that already has a fault).
     """
-    n = y.shape[0]
-    f = rhs_state(y, V, M_brake, p, tab, k[0])
-    for i in range(n):
-        yt[i] = y[i] + 0.5 * dt * k[0, i]
-    f = max(f, rhs_state(yt, V, M_brake, p, tab, k[1]))
-    for i in range(n):
-        yt[i] = y[i] + 0.5 * dt * k[1, i]
-    f = max(f, rhs_state(yt, V, M_brake, p, tab, k[2]))
-    for i in range(n):
-        yt[i] = y[i] + dt * k[2, i]
-    f = max(f, rhs_state(yt, V, M_brake, p, tab, k[3]))
-    for i in range(n):
-        y[i] += dt / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
-    if not (math.isfinite(y[X] + y[V_S] + y[OMEGA_F] + y[OMEGA_B] + y[I_M])):
-        f = F_NONFINITE
-    _project(y, p, tab, k[0, V_S])     # a car released at rest (a_s > 0) is not stuck back
-    if f != 0 and y[FAULT] == 0.0:
-        y[FAULT] = f
+    none = np.empty((0, N_STATE))           # no rows recorded
+    return _period(y, V, M_brake, p, tab, T, n_fixed, 0, none, none, 0, V, M_brake)
 
 
 @njit(cache=True)
 def rk4_advance(y, V, M_brake, p, tab, dt, n_steps):
-    """Advance one car in place by n_steps RK4 steps at constant V and M_brake (or to a fault)."""
+    """Advance one car in place by n_steps RK4 steps of dt at constant V and M_brake (or to a
+    fault), with no step choice and no checks beyond the faults: the fixed-step primitive."""
     k = np.empty((4, N_STATE))
     yt = np.empty(N_STATE)
     o = np.empty(N_OUT)
-    for _ in range(n_steps):
-        if y[FAULT] != 0.0:
-            return
-        rk4_step(y, V, M_brake, p, tab, dt, k, yt, o)
+    none = np.empty((0, N_STATE))
+    _run(y, V, M_brake, p, tab, dt, n_steps, False, k, yt, o, 0, none, none, 0, V, M_brake)
+
+
+@njit(cache=True)
+def rk4_period_batch(Y, V, M_brake, P, tab, T, n_fixed, n_used):
+    """rk4_period for N cars (rows of Y, V, M_brake, P); steps taken into n_used. One core."""
+    for j in range(Y.shape[0]):
+        n_used[j] = rk4_period(Y[j], V[j], M_brake[j], P[j], tab, T, n_fixed)
+
+
+@njit(cache=True, parallel=True)
+def rk4_period_batch_parallel(Y, V, M_brake, P, tab, T, n_fixed, n_used):
+    """As rk4_period_batch, cars spread over the cores (numba prange)."""
+    for j in prange(Y.shape[0]):
+        n_used[j] = rk4_period(Y[j], V[j], M_brake[j], P[j], tab, T, n_fixed)
 
 
 @njit(cache=True)
 def rk4_advance_batch(Y, V, M_brake, P, tab, dt, n_steps):
-    """Advance N cars (rows of Y, V, M_brake, P) in place; one core."""
+    """rk4_advance for N cars (rows of Y, V, M_brake, P); one core."""
     for j in range(Y.shape[0]):
         rk4_advance(Y[j], V[j], M_brake[j], P[j], tab, dt, n_steps)
 
@@ -110,31 +194,21 @@ def evaluate(y, V, M_brake, p, tab):
 
 
 @njit(cache=True)
-def run_schedule(y, V_sched, M_sched, p, tab, dt, n_per_control, record_every, Y_rec, O_rec):
-    """Run a control schedule (one value per control interval of n_per_control steps).
+def run_schedule(y, V_sched, M_sched, p, tab, T, n_fixed, n_rec, Y_rec, O_rec, n_used):
+    """Run a control schedule (one V, M_brake per control period of T [s]) with rk4_period.
 
-    Records state and outputs every record_every steps, starting with the initial state.
-    Y_rec and O_rec must have 1 + total_steps // record_every rows. Returns the number of RK4
-    steps taken: fewer when the car met a fault (y[FAULT]), after which it is not advanced.
+    Records state and outputs n_rec times per period, evenly spaced (the step count per period
+    is a multiple of n_rec, so recording never changes the integration), starting with the
+    initial state; Y_rec and O_rec need 1 + n_ctrl * n_rec rows. Steps per period go into
+    n_used. Returns the number of periods completed: n_ctrl, or fewer after a fault.
     """
-    k = np.empty((4, N_STATE))
-    yt = np.empty(N_STATE)
-    o = np.empty(N_OUT)
-    dy = np.empty(N_STATE)
-    rhs(y, V_sched[0], M_sched[0], p, tab, dy, O_rec[0])
+    rhs(y, V_sched[0], M_sched[0], p, tab, Y_rec[0].copy(), O_rec[0])
     Y_rec[0] = y
-    step = 0
-    r = 1
     n_ctrl = V_sched.shape[0]
     for c in range(n_ctrl):
-        for _ in range(n_per_control):
-            if y[FAULT] != 0.0:
-                return step
-            rk4_step(y, V_sched[c], M_sched[c], p, tab, dt, k, yt, o)
-            step += 1
-            if step % record_every == 0:
-                c_next = min(c + 1, n_ctrl - 1) if step % n_per_control == 0 else c
-                rhs(y, V_sched[c_next], M_sched[c_next], p, tab, dy, O_rec[r])
-                Y_rec[r] = y
-                r += 1
-    return step
+        c_next = min(c + 1, n_ctrl - 1)
+        n_used[c] = _period(y, V_sched[c], M_sched[c], p, tab, T, n_fixed, n_rec, Y_rec, O_rec,
+                            1 + c * n_rec, V_sched[c_next], M_sched[c_next])
+        if y[FAULT] != 0.0:
+            return c
+    return n_ctrl

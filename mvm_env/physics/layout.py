@@ -20,11 +20,20 @@ STATE_NAMES = ("x", "v", "omega_f", "omega_b", "I", "E_batt", "E_cu", "E_mag", "
 
 # --- fault codes: the kernels stop a car at its first fault; Python raises PhysicsError -----
 F_LIFT, F_OFF_TRACK, F_ROLLBACK, F_TABLE, F_NONFINITE = 1, 2, 3, 4, 5
+F_STEP, F_AUDIT, F_STIFF = 6, 7, 8                       # the integrator's own checks
 FAULT_NAMES = {F_LIFT: "a wheel lifts off (F_nf or F_nb < 0)",
                F_OFF_TRACK: "off track: the corner asks more lateral grip than the tyres have",
                F_ROLLBACK: "the car rolls back: brakes, rolling resistance and motor cannot hold it",
                F_TABLE: "omega_motor beyond the last knot of motor.M_res",
-               F_NONFINITE: "non-finite state (step too large for this car?)"}
+               F_NONFINITE: "non-finite state (a step too large, or a parameter out of range)",
+               F_STEP: "the RK4 step is beyond its stability limit at this state (physics_dt too "
+                       "large: use the step chosen per period, physics_dt=None)",
+               F_AUDIT: "the energy audit does not close (a step too large for this state, or a "
+                        "parameter out of range)",
+               F_STIFF: "the car is too stiff to integrate (it needs an RK4 step below 1e-6 s: a "
+                        "parameter out of range?)"}
+#: faults a driver can cause with a valid car (the race formats end them as a DNF)
+RACE_FAULTS = (F_LIFT, F_OFF_TRACK, F_ROLLBACK)
 
 # --- parameter vector p (axle values: the paper's units are the wheel pairs) ---------------
 (P_R_S, P_R_R, P_R_BATT, P_R_WIRE, P_V_BATT, P_J_R, P_I12, P_ETA, P_M_F, P_J_F, P_M_B, P_J_B,

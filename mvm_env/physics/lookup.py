@@ -1,7 +1,9 @@
 """Table lookups of the compiled core.
 
 Piecewise-linear tables (the paper's Simulink look-up tables) are clamped at both ends; x is
-padded with +inf past the last point, so a scan never runs into the padding. The inductance
+padded with +inf past the last point, so a scan of a finite q stops in the table. A scan is
+also bounded by the row's length: a q of +inf or NaN gives a non-finite value (which the
+integrator reports as a fault), never a read past the array. The inductance
 table carries two y rows on one x grid, so one segment search serves L_sr and L_s + L_r.
 """
 
@@ -13,8 +15,9 @@ def _segment(xs, q):
     """j such that xs[j-1] <= q < xs[j] (1 <= j), or 0 if q <= xs[0]."""
     if q <= xs[0]:
         return 0
+    last = xs.shape[0] - 1
     j = 1
-    while q >= xs[j]:
+    while j < last and q >= xs[j]:
         j += 1
     return j
 
@@ -48,7 +51,9 @@ def hermite_uniform(tab, k, n, lo, hi, q):
     """C1 cubic Hermite interpolation of values tab[k, 0, :n] and slopes tab[k, 1, :n] given
     on n uniform knots over [lo, hi]; q is clamped to [lo, hi]."""
     h = (hi - lo) / (n - 1)
-    u = (min(max(q, lo), hi) - lo) / h
+    if not q > lo:              # also NaN: a knot index must stay in range
+        q = lo
+    u = (min(q, hi) - lo) / h
     i = min(int(u), n - 2)
     t = u - i
     t2 = t * t

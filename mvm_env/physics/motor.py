@@ -46,3 +46,28 @@ def current_rate(V, I, omega_motor, R_total, L_sr, L_d):
     if I <= 0.0 and dI < 0.0:
         dI = 0.0
     return dI
+
+
+@njit(cache=True)
+def magnetic_energy(I, tab):
+    """W(I) = integral of (L_s + L_r)(i) i di from 0 to I [J]: the energy XII stores in the
+    field (L_s + L_r is piecewise linear in i, so each segment integrates exactly)."""
+    xs, Ld = tab[T_IND, 0], tab[T_IND, 2]
+    if not I > 0.0:
+        return 0.0
+    W = 0.0
+    a, La = 0.0, dynamic_inductance(0.0, tab)
+    j = 0
+    last = xs.shape[0] - 1
+    while j <= last and xs[j] <= 0.0:
+        j += 1
+    while True:
+        b = min(I, xs[j]) if j <= last else I
+        Lb = dynamic_inductance(b, tab)
+        s = (Lb - La) / (b - a) if b > a else 0.0
+        # integral of (La + s (i - a)) i di over [a, b]
+        W += (La - s * a) * 0.5 * (b * b - a * a) + s * (b ** 3 - a ** 3) / 3.0
+        if b >= I or j > last:
+            return W
+        a, La = b, Lb
+        j += 1
