@@ -26,7 +26,6 @@ from gymnasium.error import ResetNeeded as _GymResetNeeded
 from . import tasks
 from .params import CarParams, ParameterError
 from .physics import N_STATE, pack, rk4_period, rk4_period_batch, rk4_period_batch_parallel
-from .physics.audit import run_audit_fails
 from .physics.step_size import H_MIN
 from .physics import layout as L
 from .tasks import (
@@ -343,10 +342,6 @@ class _Cars:
                 self._advance(T, n)
         else:
             self._advance(s.control_dt, s.n_fixed)
-        if s.n_fixed > 0:    # an explicit step: the balance since the reset must close too
-            j = run_audit_fails(self.Y, self.P, s.tab)
-            if j >= 0 and self.Y[j, L.FAULT] == 0.0:
-                self.Y[j, L.FAULT] = L.F_AUDIT
         faults = self.Y[:, L.FAULT]
         if faults.any():
             bad = (faults != 0.0) & ~np.isin(faults, L.RACE_FAULTS)

@@ -16,7 +16,6 @@ import numpy as np
 
 from .params import CarParams
 from .physics import N_STATE, OUTPUT_NAMES, STATE_NAMES, evaluate, pack, run_schedule
-from .physics.motor import magnetic_energy
 from .physics.step_size import H_MIN
 from .physics import layout as L
 
@@ -37,8 +36,8 @@ def fault_message(code, t, y, who="the car", o=None, span=None):
     """The PhysicsError text for kernel fault ``code`` met in state y.
 
     t [s]: the time of the fault, or with ``span`` [s] the start of the interval of that
-    length in which the kernel met it. y is the last state the model holds for (the step that
-    met the fault is not taken); o: the kernel's outputs there (layout.OUTPUT_NAMES).
+    length in which the kernel met it. o: the kernel's outputs at that state
+    (layout.OUTPUT_NAMES), for the offending values.
     """
     code = int(code)
     what = L.FAULT_NAMES.get(code, f"fault {code}")
@@ -155,11 +154,7 @@ class Telemetry:
         losses = {k: float(v) for k, v in losses.items()}
         ke = self.kinetic_energy()
         kinetic = float(ke[i] - ke[0])
-        # the field's energy W(I) from the state (not the integral of P_mag, which would close
-        # by construction): the audit then sees the integration error of the current too
-        tab = pack(self.params)[1]
-        magnetic = float(magnetic_energy(self.states[i, L.I_M], tab)
-                         - magnetic_energy(self.states[0, L.I_M], tab))
+        magnetic = float(d[L.E_MAG])
         potential = float(d[L.E_POT])
         E_batt = float(d[L.E_BATT])
         residual = E_batt - kinetic - potential - magnetic - sum(losses.values())

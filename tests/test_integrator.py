@@ -89,7 +89,7 @@ def test_a_stiff_valid_car_is_integrated_correctly_or_refused_at_a_fixed_step():
     an explicit step of 2e-4 s is refused."""
     car = CarParams().replace(R_s=17.69)
     tel = simulate(5.0, V_FULL, params=car)
-    assert tel.energy_audit().residual_rel < 1e-7     # 3e-9: the current's step error
+    assert tel.energy_audit().residual_rel < 1e-9
     assert np.isfinite(tel.states).all() and tel.x[-1] < 0.1   # ~2.9 A: too weak to move
     with pytest.raises(PhysicsError, match="beyond its stability limit"):
         simulate(5.0, V_FULL, params=car, dt=2e-4)

@@ -294,7 +294,7 @@ def test_front_wheel_lift_under_acceleration_is_reported():
     front (N_f < 0). simulate must report it, not clip it."""
     car = CarParams().replace(l_b=0.2)
     assert car.static_normal_loads()[0] > 0          # stands on four wheels
-    lift = r"wheel lifts off .* at t = 0\.0\d+\.\.0\.0\d+ s .*F_nf = -?\d+\.\d N"
+    lift = r"wheel lifts off .* at t = 0\.0\d+\.\.0\.0\d+ s .*F_nf = -\d+\.\d N"
     with pytest.raises(PhysicsError, match=lift):
         simulate(0.5, 50.9, params=car)
     simulate(0.5, 10.0, params=car)                  # a gentle launch keeps the front down
@@ -305,6 +305,6 @@ def test_front_wheel_lift_under_acceleration_is_reported():
 
 def test_rear_wheel_lift_under_braking_is_reported():
     car = CarParams().replace(l_f=0.1)
-    with pytest.raises(PhysicsError, match=r"wheel lifts off .* at t = 5\.\d+\.\.5\.\d+ s .*F_nb = -?\d+\.\d N"):
+    with pytest.raises(PhysicsError, match=r"wheel lifts off .* at t = 5\.\d+\.\.5\.\d+ s .*F_nb = -\d+\.\d N"):
         simulate(7.0, lambda t: 50.9 if t < 5 else 0.0, lambda t: 0.0 if t < 5 else 550.0,
                  params=car)

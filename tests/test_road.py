@@ -177,5 +177,5 @@ def test_uphill_costs_what_it_lifts():
 
 def test_motor_beyond_its_friction_table_is_a_physics_error():
     car = CarParams().replace(M_res={"x": [0.0, 100.0], "y": [0.3, 0.5]})
-    with pytest.raises(PhysicsError, match=r"beyond the last knot of motor\.M_res.*omega_motor = (9\d|10\d)\.\d"):
+    with pytest.raises(PhysicsError, match=r"beyond the last knot of motor\.M_res.*omega_motor = 10\d\.\d"):
         simulate(5.0, V_FULL, params=car)

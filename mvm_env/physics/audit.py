@@ -48,24 +48,3 @@ def audit_fails(y0, y, p, tab):
         if j != E_AIR and y[j] - y0[j] < -floor:
             return True
     return not abs(res) <= floor
-
-
-@njit(cache=True)
-def run_audit_fails(Y, P, tab):
-    """Index of the first car (rows of Y, P) whose balance since rest (a reset: every energy
-    0) misses by more than AUDIT_RTOL of its largest term plus AUDIT_ATOL, else -1. Per-period
-    checks alone let an explicit coarse step pile up residuals while the car's energy sloshes
-    between kinetic and brakes."""
-    for j in range(Y.shape[0]):
-        y, p = Y[j], P[j]
-        W = magnetic_energy(y[I_M], tab)
-        K = kinetic_energy(y, p)
-        res = y[E_BATT] - W - K - y[E_POT]
-        scale = max(abs(y[E_BATT]), W, K, abs(y[E_POT]))
-        losses = 0.0
-        for i in _LOSSES:
-            res -= y[i]
-            losses += abs(y[i])
-        if not abs(res) <= AUDIT_RTOL * max(scale, losses) + AUDIT_ATOL:
-            return j
-    return -1

@@ -48,10 +48,8 @@ def _project(y, p, tab, a0):
 def rk4_step(y, V, M_brake, p, tab, dt, k, yt, o):
     """Advance y in place by one RK4 step; k is (4, N_STATE) and yt (N_STATE,) scratch (o unused).
 
-    A fault met at any stage (layout.FAULT_NAMES) is recorded in y[FAULT] (the first one is
-    kept) and the step is not taken, so y stays the last state the model holds for (its
-    energy audit closes); a non-finite result is recorded too. The drivers stop advancing a
-    car with a fault.
+    A fault met at any stage (layout.FAULT_NAMES), or a non-finite result, is recorded in
+    y[FAULT] (the first one is kept); the drivers stop advancing a car with a fault.
     """
     n = y.shape[0]
     f = rhs_state(y, V, M_brake, p, tab, k[0])
@@ -64,10 +62,6 @@ def rk4_step(y, V, M_brake, p, tab, dt, k, yt, o):
     for i in range(n):
         yt[i] = y[i] + dt * k[2, i]
     f = max(f, rhs_state(yt, V, M_brake, p, tab, k[3]))
-    if f != 0:          # the car stops at the last state the model holds for
-        if y[FAULT] == 0.0:
-            y[FAULT] = f
-        return
     for i in range(n):
         y[i] += dt / 6.0 * (k[0, i] + 2.0 * k[1, i] + 2.0 * k[2, i] + k[3, i])
     if not (math.isfinite(y[X] + y[V_S] + y[OMEGA_F] + y[OMEGA_B] + y[I_M])):
