@@ -15,7 +15,7 @@ from numba import njit, prange
 from .audit import audit_fails
 from .derivatives import rhs, rhs_state
 from .layout import F_AUDIT, F_STEP, F_STIFF, FAULT, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, V_S
-from .rk4 import V_STICK, rk4_step  # noqa: F401  (V_STICK: re-exported for the models)
+from .rk4 import rk4_step
 from .step_size import (H_MIN, M_SHADOW, STAB_LIMIT, damped_radius, error_ratio, refine,
                         stable_steps, stage_ratio)
 

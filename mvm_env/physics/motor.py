@@ -52,7 +52,7 @@ def current_rate(V, I, omega_motor, R_total, L_sr, L_d):
 def magnetic_energy(I, tab):
     """W(I) = integral of (L_s + L_r)(i) i di from 0 to I [J]: the energy XII stores in the
     field (L_s + L_r is piecewise linear in i, so each segment integrates exactly)."""
-    xs, Ld = tab[T_IND, 0], tab[T_IND, 2]
+    xs = tab[T_IND, 0]
     if not I > 0.0:
         return 0.0
     W = 0.0

@@ -22,8 +22,7 @@ import numpy as np
 from numba import njit
 
 from .derivatives import rhs_state
-from .layout import E_BATT, FAULT, I_M, N_STATE, OMEGA_B, OMEGA_F, V_S
-from .rk4 import rk4_step
+from .layout import E_BATT, I_M, N_STATE, OMEGA_B, OMEGA_F, V_S
 
 STAB_LIMIT = 2.6    # [-] |h lambda| on RK4's stability boundary, smallest over Re lambda < 0
 SAFETY = 0.8        # [-] share of it a chosen step uses (the state moves within a period)
