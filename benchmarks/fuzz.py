@@ -578,7 +578,7 @@ def run_case(spec, hb=None):
         if spec["kind"] in ("sim", "sim_cfg"):
             res = _run_sim(spec)
         else:
-            res = _run_env(spec, hb)
+            res = _quiet_gym(_run_env, spec, hb)
     except _HarnessError as e:
         res = {"cls": "harness_error", "sub": "harness", "msg": str(e)}
     res["id"] = spec["id"]
@@ -768,12 +768,22 @@ def _audit_env(env, rows, spec):
     return out
 
 
+def _quiet_gym(fn, *args):
+    """fn(*args) with gymnasium's warnings off, restored after (a case may run in-process)."""
+    import gymnasium as gym
+
+    level, gym.logger.min_level = gym.logger.min_level, 50
+    try:
+        return fn(*args)
+    finally:
+        gym.logger.min_level = level
+
+
 def _run_env(spec, hb):
     import gymnasium as gym
 
     import mvm_env  # noqa: F401 - registers the ids
 
-    gym.logger.min_level = 50
     e = spec["env"]
     cfg, err = _env_config(spec)
     if err:

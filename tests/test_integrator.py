@@ -189,3 +189,27 @@ def test_eleven_laps_are_integrated_to_the_end():
     assert np.all(np.diff(tel.x) > 0)
     assert tel.x[-1] == pytest.approx(14644.8089185, abs=1e-4)
     assert tel.energy_audit().residual_rel < 1e-6
+
+
+def test_a_crash_on_a_coarse_explicit_step_must_close_its_audit():
+    """benchmarks/fuzz.py --seed 0 --replay env-59: an explicit physics_dt of 1.3 ms on this
+    car 'lifted a wheel' in the first period of a full-throttle launch, and the DNF stood on
+    a state whose energy balance missed by 0.4 %. The period a race fault cuts short is now
+    audited: the coarse step is an error, and the chosen step shows no lift at all."""
+    car = CarParams().replace(**{"body.w": 0.48482785673577655, "tyre.R": 0.4739694798504878,
+                                 "front_wheels.J_f": 0.1824017929037447})
+    full = np.array([1.0, -1.0], np.float32)
+    for dt in (0.001297909641301023, None):
+        env = gym.make("mvm_env/Eco-v2", config={"control_dt": 0.1, "car": car,
+                                                 "physics_dt": dt})
+        env.reset(seed=1)
+        if dt is not None:
+            with pytest.raises(PhysicsError, match="the energy audit does not close"):
+                env.step(full)
+            continue
+        for _ in range(5):
+            _, _, term, _, info = env.step(full)
+            assert not term, info["race"]
+        cars = env.unwrapped._cars
+        y = np.asarray(cars.Y[0], float)
+        assert not audit_fails(np.zeros(N_STATE), y, np.asarray(cars.P[0], float), cars.tab)

@@ -30,9 +30,11 @@ def kinetic_energy(y, p):
 
 
 @njit(cache=True)
-def audit_fails(y0, y, p, tab):
-    """True if the energy balance from state y0 to y misses by more than its tolerance, or a
-    loss decreased."""
+def audit_fails(y0, y, p, tab, dissipative=True):
+    """True if the energy balance from state y0 to y misses by more than its tolerance, or
+    (dissipative) a loss decreased. A stretch that ends in a race fault is checked for its
+    balance only: in the step that shows a lifting wheel, a negative normal force turns the
+    signs of that wheel's friction and rolling powers, and the balance still holds."""
     dW = magnetic_energy(y[I_M], tab) - magnetic_energy(y0[I_M], tab)
     dK = kinetic_energy(y, p) - kinetic_energy(y0, p)
     dP = y[E_POT] - y0[E_POT]
@@ -45,6 +47,6 @@ def audit_fails(y0, y, p, tab):
         res -= d
     floor = AUDIT_RTOL * moved + AUDIT_ATOL
     for j in _LOSSES:
-        if j != E_AIR and y[j] - y0[j] < -floor:
+        if dissipative and j != E_AIR and y[j] - y0[j] < -floor:
             return True
     return not abs(res) <= floor

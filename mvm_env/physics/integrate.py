@@ -14,7 +14,8 @@ from numba import njit, prange
 
 from .audit import audit_fails
 from .derivatives import rhs, rhs_state
-from .layout import F_AUDIT, F_STEP, F_STIFF, FAULT, I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, V_S
+from .layout import (F_AUDIT, F_LIFT, F_OFF_TRACK, F_ROLLBACK, F_STEP, F_STIFF, FAULT, I_M,
+                     N_OUT, N_STATE, OMEGA_B, OMEGA_F, V_S)
 from .rk4 import rk4_step
 from .step_size import (H_MIN, M_SHADOW, STAB_LIMIT, damped_radius, error_ratio, refine,
                         stable_steps, stage_ratio)
@@ -58,6 +59,13 @@ def _unstable(y, V, M_brake, p, tab, h):
     return out
 
 
+@njit(cache=True, inline="always")
+def _audited(f):
+    """True if a period that ends with fault f must still close its energy audit: none, or a
+    race fault (the car's own crash, which stands only if the state that shows it is sound)."""
+    return f == 0.0 or f == F_LIFT or f == F_OFF_TRACK or f == F_ROLLBACK
+
+
 @njit(cache=True)
 def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out):
     """rk4_period, recording m evenly spaced rows from row r (the step count a multiple of m;
@@ -82,7 +90,7 @@ def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out)
         if i > 0 or (y[FAULT] != 0.0 and _unstable(y, V, M_brake, p, tab, h)):
             y[FAULT] = F_STEP            # a fault met on an unstable step is the step's
             return n_fixed
-        if y[FAULT] == 0.0 and audit_fails(y0, y, p, tab):
+        if _audited(y[FAULT]) and audit_fails(y0, y, p, tab, y[FAULT] == 0.0):
             y[FAULT] = F_AUDIT
         return n_fixed
     g = max(m, 1)
@@ -120,7 +128,7 @@ def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out)
         if stable and y[FAULT] == 0.0:
             stable = _run(y, V, M_brake, p, tab, h, n, True, k, yt, o, m, Y_rec, O_rec, r,
                           V_out, M_out, j, n) == 0
-        if stable and y[FAULT] == 0.0 and audit_fails(y0, y, p, tab):
+        if stable and _audited(y[FAULT]) and audit_fails(y0, y, p, tab, y[FAULT] == 0.0):
             y[FAULT] = F_AUDIT
         if stable and (y[FAULT] == 0.0 or (n >= n_confirm and y[FAULT] != F_AUDIT)):
             return n
