@@ -38,7 +38,7 @@ sources of mvm_env/physics/*.py: a physics change recomputes them.
 
 Stiffness: at N_PROBES states of each phase (from the reference), the eigenvalues of a
 central-difference Jacobian of (v, omega_f, omega_b, I) (x left out; states held at rest
-left out, as in mvm_env.study.stiffness). dt_2.6 = 2.6 / max|lambda| over the damped modes
+left out, as in mvm_lab.study.stiffness). dt_2.6 = 2.6 / max|lambda| over the damped modes
 (Re < 0) is the RK4 step limit used for the per-period step; dt_ray is the exact limit along
 each eigenvalue's ray (|R(h lambda)| = 1). Modes with Re > 0 (the wheel spin's physical
 instability) are reported as the growth rate.

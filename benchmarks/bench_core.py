@@ -8,15 +8,15 @@ each row is the best of several repeats, the spread is (slowest - best) / best.
     .venv/bin/python benchmarks/bench_core.py --quick    # short run (~15 s of CPU)
     .venv/bin/python benchmarks/bench_core.py --profile  # profile even if the target is met
 
-A substep is one RK4 step of dt for one car (4 evaluations of the right-hand side). Batch
-rows count car-substeps (N cars x n steps); "per car" is total / N; "vs single" is the batch
-rate over the same N cars advanced by separate rk4_advance calls, timed interleaved with the
-batch repeats (>= 1: no slower per car). Rates come from CPU time (a shared machine's other
-processes count less) and from wall time; on an idle machine they agree. The plain-Python row runs the same kernels with NUMBA_DISABLE_JIT=1 in a
-subprocess. scipy rows integrate the 5 dynamic states (x, v, omega_f, omega_b, I) through
-the compiled ``evaluate`` (energy states padded with zeros; they do not feed back), so they
-pay Python call overhead per RHS evaluation. If the compiled kernel misses 2 M substeps/s,
-a profile says where the time goes (ablations of the rhs, call counts).
+A substep is one RK4 step of dt for one car (4 evaluations of the right-hand side). Batch rows count
+car-substeps (N cars x n steps); "per car" is total / N; "vs single" is the batch rate over the same
+N cars advanced by separate rk4_advance calls, timed interleaved with the batch repeats (>= 1: no
+slower per car). Rates come from CPU time (a shared machine's other processes count less) and from
+wall time; on an idle machine they agree. The plain-Python row runs the same kernels with
+NUMBA_DISABLE_JIT=1 in a subprocess. scipy rows integrate the 5 dynamic states (x, v, omega_f,
+omega_b, I) through the compiled ``evaluate`` (energy states padded with zeros; they do not feed
+back), so they pay Python call overhead per RHS evaluation. If the compiled kernel misses 2 M
+substeps/s, a profile says where the time goes (ablations of the rhs, call counts).
 """
 
 from __future__ import annotations
@@ -440,9 +440,10 @@ def main(argv=None):
     single_cpu = n / single_t.best_cpu
     print("\n## Fixed-step RK4 kernels\n")
     print("Rates are car-substeps per second: from CPU time (what one core does, less "
-          "affected by other processes) and from wall time (best of the repeats). The parallel row's CPU "
-          "time is summed over its threads. 'vs single' divides by the same cars advanced "
-          "one rk4_advance call each, timed interleaved with that row's repeats.\n")
+          "affected by other processes) and from wall time (best of the repeats). The "
+          "parallel row's CPU time is summed over its threads. 'vs single' divides by the "
+          "same cars advanced one rk4_advance call each, timed interleaved with that row's "
+          "repeats.\n")
     print("| kernel | cars N | substeps/car | car-substeps/s, CPU time | car-substeps/s, wall "
           "| substeps/s per car, wall | sim s / wall s, total | ns per car-substep (CPU) "
           "| vs single (CPU) | best of | spread CPU / wall |")
@@ -490,7 +491,8 @@ def main(argv=None):
           f"compiled state to {py_dev:.1e} (max relative difference after {n_py} substeps)")
     ratios = {N: N * n_batch[N] / t.best_cpu / ref_cpu[N] for N, t in batch_t.items()}
     worst = min(ratios.values())
-    print("- batch per car / separate single-car calls: " + ", ".join(f"N={N} {r:.2f}" for N, r in ratios.items())
+    per_n = ", ".join(f"N={N} {r:.2f}" for N, r in ratios.items())
+    print("- batch per car / separate single-car calls: " + per_n
           + f" -> target 'no slower per car' {ok(worst >= 0.95)} (worst {worst:.2f}; "
           "0.95 allowed for timing noise)")
     print(f"- parallel speed-up at N=1024 (wall, best / best): "

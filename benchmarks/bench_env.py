@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_env.py            # full run (~1 min of CPU)
     .venv/bin/python benchmarks/bench_env.py --quick    # short run (~10 s of CPU)
 
-Scenario: mvm_env/Sprint-v2 (default car, control_dt 0.1 s = 1000 RK4 substeps at
+Scenario: mvm_env/Sprint-v3 (default car, control_dt 0.1 s = 1000 RK4 substeps at
 DEFAULT_DT), uniform random actions in the Box from a fixed seed (drawn before timing),
 episodes auto-reset (random actions do not finish 200 m in 60 s: each episode is the
 600-step DNF). A *car-step* is one control step of one car; "sim s" is simulated time,
@@ -43,7 +43,7 @@ import numpy as np
 from machine import cpu_model
 
 SEED = 0
-ENV_ID = "mvm_env/Sprint-v2"
+ENV_ID = "mvm_env/Sprint-v3"
 PEER_ID = "Cont-SC-SeriesDc-v0"
 TARGET_VS_PEER = 300.0        # single env sim s / wall s over the peer's
 TARGET_OVERHEAD_US = 10.0     # env step minus bare kernel call [us]
@@ -191,7 +191,7 @@ def _vector_row(N, car_steps, cdt, parallel, threads):
 def _sb3_row(N, car_steps, cdt, parallel, threads):
     import numba
 
-    from agents.sb3_vec_env import make_sb3_vec_env
+    from mvm_lab.sb3_vec_env import make_sb3_vec_env
     venv = make_sb3_vec_env(ENV_ID, n_envs=N, seed=SEED, parallel=parallel)
     venv.reset()
     n = max(1, car_steps // N)

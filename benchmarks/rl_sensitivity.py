@@ -3,7 +3,7 @@
     python benchmarks/rl_sensitivity.py                    # Sprint (default car)
     python benchmarks/rl_sensitivity.py --format Eco --episodes 64
 
-Why RL struggles to improve on the tuned drivers (README, "What was tried"): the whole gap
+Why RL struggles to improve on the tuned drivers (docs/results.md, "What was tried"): the whole gap
 between the strong baseline and the reference optimum is ~1e-4 of the return, while
 
 * a constant perturbation far below what a policy network resolves (0.001 action units of
@@ -22,14 +22,18 @@ import argparse
 
 import numpy as np
 
-from agents.baselines import get_baseline
+from mvm_lab.baselines import get_baseline
 from mvm_env import CarParams
-from agents.evaluation import rollout
-from agents.policy import BasePolicy
+from mvm_lab.rollout import rollout
+from mvm_lab.policy import BasePolicy
 
 
 class Perturbed(BasePolicy):
-    """base(obs) + offset (2,) + sigma (2,) * N(0, 1) per step, clipped to [-1, 1]."""
+    """base(obs) + offset (2,) + sigma (2,) * N(0, 1) per step, clipped to [-1, 1].
+
+    The base's brake is first raised to a1 = 0, the edge of "no brake" (mvm_env.actions:
+    M_brake = max(a1, 0) M_brake_max): the same car, but a brake perturbation now brakes.
+    """
 
     def __init__(self, base, offset=(0.0, 0.0), sigma=0.0, seed=0):
         self.base, self.offset = base, np.asarray(offset, float)
@@ -38,7 +42,9 @@ class Perturbed(BasePolicy):
         self.name = "perturbed"
 
     def act(self, obs):
-        a = self.base.act(obs).astype(np.float64) + self.offset
+        a = self.base.act(obs).astype(np.float64)
+        a[:, 1] = np.maximum(a[:, 1], 0.0)
+        a = a + self.offset
         if np.any(self.sigma > 0):
             a = a + self.sigma * self.rng.standard_normal(a.shape)
         return np.clip(a, -1.0, 1.0)
@@ -58,13 +64,13 @@ def main(argv=None):
     print("| perturbation (every step) | dJ |\n|---|---|")
     for label, off in [(f"voltage -0.001 ({-0.0005 * V_max:.3f} V)", (-0.001, 0.0)),
                        (f"voltage +0.001 (+{0.0005 * V_max:.3f} V)", (0.001, 0.0)),
-                       (f"brake +6.4e-4 ({6.4e-4 / 2 * M_max:.2f} N m)", (0.0, 6.4e-4)),
-                       (f"brake +1e-5 ({1e-5 / 2 * M_max:.4f} N m)", (0.0, 1e-5))]:
+                       (f"brake +3.2e-4 ({3.2e-4 * M_max:.2f} N m)", (0.0, 3.2e-4)),
+                       (f"brake +5e-6 ({5e-6 * M_max:.4f} N m)", (0.0, 5e-6))]:
         dJ = float(rollout(Perturbed(base, off), cfg)["return"][0]) - J0
         print(f"| {label} | {dJ:+.2e} |")
     print("\n| Gaussian noise on one component, std in action units | E[J] - J | s.e. |")
     print("|---|---|---|")
-    for k, (unit, scale) in enumerate([("V", V_max / 2), ("N m brake", M_max / 2)]):
+    for k, (unit, scale) in enumerate([("V", V_max / 2), ("N m brake", M_max)]):
         for sigma in (0.002, 0.005, 0.016, 0.05):
             sig = np.zeros(2)
             sig[k] = sigma

@@ -9,12 +9,13 @@ __version__ = "0.1.0"
 
 #: Registered ids -> race format. They register no max_episode_steps: every race ends itself
 #: at its time limit (terminated), so gym.make adds no TimeLimit and gym.make_vec's vector env
-#: fits its step counter to the config.
+#: fits its step counter to the config. Older versions (v0-v2) are not registered: gymnasium
+#: raises DeprecatedEnv for them, naming the -v3 id (see the env's Version History).
 ENV_IDS = {
-    "mvm_env/Sprint-v2": "Sprint",
-    "mvm_env/TimeTrial-v2": "TimeTrial",
-    "mvm_env/EnergyBudget-v2": "EnergyBudget",
-    "mvm_env/Eco-v2": "Eco",
+    "mvm_env/Sprint-v3": "Sprint",
+    "mvm_env/TimeTrial-v3": "TimeTrial",
+    "mvm_env/EnergyBudget-v3": "EnergyBudget",
+    "mvm_env/Eco-v3": "Eco",
 }
 
 
@@ -44,7 +45,7 @@ def make(env_id: str, config: dict | None = None, **kwargs):
     """
     import gymnasium
 
-    from .env import resolve_config
+    from .fleet import resolve_config
 
     if "max_episode_steps" not in kwargs:
         fmt = ENV_IDS.get(env_id.split(":", 1)[-1])

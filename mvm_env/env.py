@@ -1,233 +1,33 @@
-"""MVMRaceEnv: the race car as a Gymnasium environment (one car), plus its configuration.
+"""MVMRaceEnv: the race car as a Gymnasium environment (one car).
 
     >>> import gymnasium as gym
-    >>> env = gym.make("mvm_env:mvm_env/Eco-v2", config={"randomize": True})
+    >>> env = gym.make("mvm_env:mvm_env/Eco-v3", config={"randomize": True})
     >>> obs, info = env.reset(seed=0)
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     >>> decode_obs(obs, env)["v"]             # [m/s]
 
 The race logic (rewards, episode end, observation) lives in ``mvm_env.tasks`` as batch
-functions; ``_Cars`` here runs them with the physics kernels for N cars and is shared by this
-env (N = 1), ``MVMRaceVectorEnv`` and the SB3 adapter in ``agents``.
+functions, the configuration in ``mvm_env.config`` and the action mapping in
+``mvm_env.actions``; ``mvm_env.fleet.Cars`` runs them with the physics kernels for N cars and
+is shared by this env (N = 1), ``MVMRaceVectorEnv`` and the SB3 adapter in ``mvm_lab``.
 """
 
 from __future__ import annotations
 
-import difflib
-import math
-from dataclasses import dataclass
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.error import ResetNeeded as _GymResetNeeded
 
-from . import tasks
-from .params import CarParams, ParameterError
-from .physics import N_STATE, pack, rk4_period, rk4_period_batch, rk4_period_batch_parallel
-from .physics.step_size import H_MIN
-from .physics import layout as L
-from .tasks import (
-    N_OBS,
-    N_RACE,
-    OBS_HIGH,
-    OBS_LOW,
-    OBS_NAMES,
-    OBS_UNITS,
-    R_CUT,
-    R_E,
-    R_K,
-    R_M,
-    R_PARTS,
-    R_T,
-    R_V,
-    R_VS,
-    R_X,
-    WH,
-)
+from .actions import ACTION_NAMES
+from .config import RANDOMIZE_RANGES, EnvConfig, car_params, default_config
+from .fleet import Cars, Configured, ResetNeeded, make_renderer, render_modes, reset_config
+from .fleet import resolve_config
+from .params import CarParams
+from .tasks import OBS_HIGH, OBS_LOW, OBS_NAMES, OBS_UNITS
 
 __all__ = ["MVMRaceEnv", "OBS_NAMES", "OBS_UNITS", "ACTION_NAMES", "RANDOMIZE_RANGES",
-           "ResetNeeded", "car_params", "decode_obs", "default_config", "obs_scales"]
-
-ACTION_NAMES = ("voltage", "brake")
-
-#: Domain randomisation: uniform ranges drawn at every reset, in this order.
-RANDOMIZE_RANGES = {
-    "m_driver": (60.0, 90.0),       # [kg] driver mass (default 75)
-    "c1": (0.75, 1.0),              # [-] Pacejka peak friction (default 0.9): wet to grippy
-    "roll_scale": (0.8, 1.25),      # [-] multiplier on the rolling resistance table
-    "v_wind": (-3.0, 3.0),          # [m/s] head (> 0) or tail (< 0) wind
-    "V_batt_factor": (0.94, 1.02),  # [-] battery EMF as a fraction of the car's V_batt
-}
-_RANDOMIZE_FIELD = {"m_driver": "m_driver", "c1": "c1", "roll_scale": "roll_scale",
-                    "v_wind": "v_wind", "V_batt_factor": "V_batt"}
-
-
-def default_config() -> dict:
-    """A fresh dict of every configuration key with its default (units in the comments)."""
-    return {
-        "format": "Sprint",          # race format: Sprint, TimeTrial, EnergyBudget, Eco
-        "control_dt": 0.1,           # [s] an action is held this long (policy period)
-        "physics_dt": None,          # [s] RK4 step (shrunk to the nearest step dividing
-                                     #     control_dt); None: chosen per control step
-        "car": None,                 # CarParams, a path to a TOML car file, or None (default)
-        "randomize": False,          # draw a new car from randomize_ranges at every reset
-        "randomize_ranges": dict(RANDOMIZE_RANGES),  # name -> (low, high) or None (fixed)
-        "reward_weights": {},        # overrides: progress, time, energy, finish, dnf [-]
-        "distance": None,            # [m] goal distance (None: the format's)
-        "time_limit": None,          # [s] race time limit (None: the format's)
-        "energy_budget_Wh": None,    # [Wh] battery energy budget (None: the format's)
-    }
-
-
-class ResetNeeded(_GymResetNeeded, RuntimeError):
-    """step() was called before reset() or after the episode ended."""
-
-
-def _unknown(what, key, valid):
-    close = difflib.get_close_matches(str(key), list(valid), n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    return f"{what}: unknown key {key!r}{hint} (valid: {', '.join(valid)})"
-
-
-def _number(name, value, *, lo=None, lo_open=True, allow_none=False, unit=""):
-    if value is None and allow_none:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        in_unit = f" in {unit}" if unit else ""
-        raise ValueError(f"config[{name!r}] = {value!r}: must be a number{in_unit}"
-                         + (" or None" if allow_none else ""))
-    value = float(value)
-    if not math.isfinite(value) or (lo is not None and (value <= lo if lo_open else value < lo)):
-        rule = f"finite and {'>' if lo_open else '>='} {lo}" if lo is not None else "finite"
-        raise ValueError(f"config[{name!r}] = {value} {unit}: must be {rule}")
-    return value
-
-
-@dataclass(frozen=True)
-class _Setup:
-    """A validated config resolved against the car and the physics step."""
-
-    config: dict
-    format_name: str
-    task: tasks.Task
-    params: CarParams      # the nominal car
-    p: np.ndarray          # its packed parameters
-    tab: np.ndarray
-    control_dt: float      # [s]
-    dt: float | None       # [s] explicit RK4 step actually used (divides control_dt), or None
-    n_fixed: int           # its RK4 steps per control step; 0: the step is chosen per step
-    budget_parts: tuple    # ((T [s], n_fixed), ...): a control step near the energy budget,
-                           #   cut into 100 parts with a cut-out check before each
-    ranges: tuple          # ((name, low, high), ...) drawn at reset if randomize
-    max_episode_steps: int  # default truncation: a little above the race time limit
-
-    def draw_params(self, rng: np.random.Generator) -> CarParams:
-        changes = {}
-        for name, lo, hi in self.ranges:
-            value = float(rng.uniform(lo, hi))
-            if name == "V_batt_factor":
-                value *= self.params.battery.V_batt
-            changes[_RANDOMIZE_FIELD[name]] = value
-        return self.params.replace(**changes)
-
-
-def resolve_config(config: dict | None = None, race_format: str | None = None) -> _Setup:
-    """Validate a (partial) config over the defaults; unknown keys raise a ValueError."""
-    cfg = default_config()
-    if race_format is not None:
-        cfg["format"] = race_format
-    if config is not None:
-        if not isinstance(config, dict):
-            raise ValueError(f"config = {config!r}: must be a dict (see default_config())")
-        for key in config:
-            if key not in cfg:
-                raise ValueError(_unknown("config", key, list(cfg)))
-        cfg.update(config)
-
-    fmt = tasks.get_format(cfg["format"])
-    cdt = _number("control_dt", cfg["control_dt"], lo=0.0, unit="s")
-    if cdt > 10.0:
-        raise ValueError(f"config['control_dt'] = {cdt} s: must be <= 10 s")
-    dt_req = _number("physics_dt", cfg["physics_dt"], lo=0.0, allow_none=True, unit="s")
-    if dt_req is None:
-        dt, n_fixed = None, 0
-        budget_parts = ((cdt / 100, 0),) * 100
-    else:
-        if not H_MIN <= dt_req <= cdt:
-            raise ValueError(f"config['physics_dt'] = {dt_req} s: must be None (a step chosen "
-                             f"per control step) or in [{H_MIN}, control_dt = {cdt}] s")
-        n_fixed = max(1, math.ceil(cdt / dt_req - 1e-9))
-        dt = cdt / n_fixed
-        k, m = divmod(n_fixed, 100)
-        parts = [k + 1] * m + [k] * (100 - m) if k else [1] * n_fixed
-        budget_parts = tuple((n * dt, n) for n in parts if n)
-
-    params = car_params(cfg["car"])
-
-    if not isinstance(cfg["randomize"], (bool, np.bool_)):
-        raise ValueError(f"config['randomize'] = {cfg['randomize']!r}: must be True or False")
-    rr = cfg["randomize_ranges"]
-    if not isinstance(rr, dict):
-        raise ValueError(f"config['randomize_ranges'] = {rr!r}: must be a dict name -> "
-                         f"(low, high) over {', '.join(RANDOMIZE_RANGES)}")
-    ranges = []
-    merged = dict(RANDOMIZE_RANGES)
-    for key, value in rr.items():
-        if key not in RANDOMIZE_RANGES:
-            raise ValueError(_unknown("config['randomize_ranges']", key, list(RANDOMIZE_RANGES)))
-        merged[key] = value
-    for key, value in merged.items():
-        if value is None:
-            continue
-        try:
-            lo, hi = (float(v) for v in value)
-        except (TypeError, ValueError):
-            raise ValueError(f"config['randomize_ranges'][{key!r}] = {value!r}: must be "
-                             "(low, high) or None") from None
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-            raise ValueError(f"config['randomize_ranges'][{key!r}] = {value!r}: must be finite "
-                             "with low <= high")
-        ranges.append((key, lo, hi))
-    ranges = tuple(ranges) if cfg["randomize"] else ()
-    V_max_bound = params.battery.V_batt
-    for key, lo, hi in ranges:   # check the extremes now rather than at some later reset
-        for v in (lo, hi):
-            value = v * params.battery.V_batt if key == "V_batt_factor" else v
-            try:
-                params.replace(**{_RANDOMIZE_FIELD[key]: value})
-            except ParameterError as e:
-                raise ValueError(f"config['randomize_ranges'][{key!r}] = {(lo, hi)}: the "
-                                 f"extreme {v} gives an invalid car ({e})") from None
-        if key == "V_batt_factor":
-            V_max_bound = max(V_max_bound, hi * params.battery.V_batt)
-
-    if not isinstance(cfg["reward_weights"], dict):
-        raise ValueError(f"config['reward_weights'] = {cfg['reward_weights']!r}: must be a dict "
-                         "over progress, time, energy, finish, dnf")
-    D = _number("distance", cfg["distance"], lo=0.0, allow_none=True, unit="m")
-    T = _number("time_limit", cfg["time_limit"], lo=0.0, allow_none=True, unit="s")
-    B = _number("energy_budget_Wh", cfg["energy_budget_Wh"], lo=0.0, allow_none=True, unit="Wh")
-    p, tab = pack(params)
-    task = tasks.compile_task(fmt, p, control_dt=cdt, V_max_bound=V_max_bound, distance=D,
-                              time_limit=T, energy_budget_Wh=B, weights=cfg["reward_weights"])
-    cfg["randomize_ranges"] = dict(merged)
-    cfg["reward_weights"] = dict(cfg["reward_weights"])
-    return _Setup(cfg, fmt.name, task, params, p, tab, cdt, dt, n_fixed, budget_parts,
-                  ranges, task.n_limit + 10)
-
-
-def car_params(car) -> CarParams:
-    """config["car"] -> CarParams: a CarParams, a path to a TOML car file, or None (default)."""
-    if car is None:
-        return CarParams()
-    if isinstance(car, CarParams):
-        return car
-    if isinstance(car, (str, Path)):
-        return CarParams.from_toml(car)
-    raise ValueError(f"config['car'] = {car!r}: must be a CarParams, a path to a TOML car "
-                     "file, or None (the default car)")
+           "EnvConfig", "ResetNeeded", "car_params", "decode_obs", "default_config",
+           "obs_scales", "resolve_config"]
 
 
 def obs_scales(config: dict | None = None, params: CarParams | None = None) -> np.ndarray:
@@ -260,163 +60,6 @@ def decode_obs(obs, env_or_config=None) -> dict:
             for i, name in enumerate(OBS_NAMES)}
 
 
-class _Cars:
-    """N cars of one config: state, parameters, race state and the step through the kernels."""
-
-    def __init__(self, n: int, setup: _Setup, kernel: str = "batch"):
-        self.n = n
-        self.kernel = kernel   # "single" (rk4_period, n == 1), "batch" or "parallel"
-        self.Y = np.zeros((n, N_STATE))
-        self.R = np.zeros((n, N_RACE))
-        self.A = np.zeros((n, 2))
-        self.V = np.zeros(n)
-        self.M = np.zeros(n)
-        self.obs = np.zeros((n, N_OBS), dtype=np.float32)
-        self.reward = np.zeros(n)
-        self.term = np.zeros(n, dtype=np.bool_)
-        self.n_used = np.zeros(n, dtype=np.int64)   # RK4 steps of each car's last control step
-        self.set_setup(setup)
-
-    def set_setup(self, setup: _Setup):
-        self.setup = setup
-        self.tab = setup.tab
-        self.task = setup.task.vector
-        self.P = np.tile(setup.p, (self.n, 1))
-        self.cars = [setup.params] * self.n
-        self._y0, self._p0 = self.Y[0], self.P[0]
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-        self._y0, self._p0 = self.Y[0], self.P[0]   # views again into the unpickled arrays
-
-    def reset_row(self, j: int, rng: np.random.Generator) -> None:
-        s = self.setup
-        if s.ranges:
-            car = s.draw_params(rng)
-            self.P[j] = pack(car)[0]
-            self.cars[j] = car
-        else:
-            self.P[j] = s.p
-            self.cars[j] = s.params
-        self.Y[j] = 0.0                # standing start from exact rest
-        self.R[j] = 0.0
-        sl = slice(j, j + 1)
-        tasks.observe(self.Y[sl], self.P[sl], self.task, self.R[sl], self.obs[sl])
-
-    def randomized(self, j: int) -> dict:
-        car = self.cars[j]
-        vals = {"m_driver": car.body.m_driver, "c1": car.tyre.c1,
-                "roll_scale": car.tyre.roll_scale, "v_wind": car.air.v_wind,
-                "V_batt_factor": car.battery.V_batt / self.setup.params.battery.V_batt}
-        return {name: vals[name] for name, _, _ in self.setup.ranges}
-
-    def _advance(self, T: float, n_fixed: int) -> None:
-        """Every car over T [s]: n_fixed steps of T / n_fixed, or (0) the step per period."""
-        s = self.setup
-        if self.kernel == "single":
-            self.n_used[0] += rk4_period(self._y0, self.V[0], self.M[0], self._p0, self.tab, T,
-                                         n_fixed)
-            return
-        n_used = np.zeros(self.n, dtype=np.int64)
-        kernel = rk4_period_batch_parallel if self.kernel == "parallel" else rk4_period_batch
-        kernel(self.Y, self.V, self.M, self.P, s.tab, T, n_fixed, n_used)
-        self.n_used += n_used
-
-    def step(self, batch: bool) -> None:
-        """Advance every car by one control step with the actions in self.A.
-
-        A car that crashes (tasks: a fault in layout.RACE_FAULTS) ends its race as a DNF; any
-        other fault raises PhysicsError naming the car, the time and the likely cause.
-        """
-        code = tasks.apply_actions(self.A, self.Y, self.P, self.task, self.R, self.V, self.M)
-        if code >= 0:
-            j, c = divmod(code, 2)
-            where = f"actions[{j}, {c}]" if batch else f"action[{c}]"
-            raise ValueError(f"{where} ({ACTION_NAMES[c]}) = {self.A[j, c]}: must be finite "
-                             "(the Box is [-1, 1]; finite out-of-range values are clipped)")
-        s = self.setup
-        self.n_used[:] = 0
-        if code == -2:   # a budget may run out inside this step: check it 100 times in it
-            for T, n in s.budget_parts:
-                tasks.cut_supply(self.Y, self.task, self.R, self.V)
-                self._advance(T, n)
-        else:
-            self._advance(s.control_dt, s.n_fixed)
-        faults = self.Y[:, L.FAULT]
-        if faults.any():
-            bad = (faults != 0.0) & ~np.isin(faults, L.RACE_FAULTS)
-            if bad.any():
-                from .simulate import PhysicsError, fault_message
-
-                j = int(np.argmax(bad))
-                who = f"car {j} of the vector env" if batch else "the car"
-                t0 = self.R[j, tasks.R_K] * s.control_dt
-                raise PhysicsError(fault_message(faults[j], t0, self.Y[j], who,
-                                                 span=s.control_dt))
-        tasks.finish_step(self.Y, self.P, self.task, self.R, self.obs, self.reward, self.term)
-
-    def info(self, j: int) -> dict:
-        """info of car j after a step (physical values; the reward parts)."""
-        r = self.R[j].tolist()
-        return {"V": r[R_V], "M_brake": r[R_M], "t": r[R_T], "x": r[R_X], "v": r[R_VS],
-                "E_batt": r[R_E], "battery_cut": r[R_CUT] > 0.5,
-                "rewards": {"progress": r[R_PARTS], "time": r[R_PARTS + 1],
-                            "energy": r[R_PARTS + 2], "finish": r[R_PARTS + 3],
-                            "dnf": r[R_PARTS + 4]}}
-
-    def reset_info(self, j: int) -> dict:
-        info = {"V": 0.0, "M_brake": 0.0, "t": 0.0, "x": 0.0, "v": 0.0, "E_batt": 0.0,
-                "battery_cut": False}
-        if self.setup.ranges:
-            info["car"] = self.randomized(j)
-        return info
-
-    def race(self, j: int) -> dict:
-        return tasks.race_result(self.R[j], self.setup.format_name)
-
-    def readout(self, j: int) -> dict:
-        """What the Renderer draws."""
-        y, r, car, t = self.Y[j], self.R[j], self.cars[j], self.setup.task
-        return {"t": float(r[R_K] * t.vector[tasks.K_CDT]), "x": float(y[L.X]),
-                "v": float(y[L.V_S]), "I": float(y[L.I_M]), "V": float(r[R_V]),
-                "M_brake": float(r[R_M]), "E_batt_Wh": float(y[L.E_BATT]) / WH,
-                "distance_goal": t.distance, "time_limit": t.time_limit,
-                "format": self.setup.format_name, "omega_b": float(y[L.OMEGA_B]),
-                "slip_b": float(self.obs[j, 7]), "V_max": car.battery.V_batt,
-                "M_brake_max": car.brakes.M_brake_max}
-
-
-def _make_renderer(render_mode, setup: _Setup):
-    try:
-        from .render import Renderer
-    except ImportError as e:   # pragma: no cover - the module ships with the package
-        raise gym.error.DependencyNotInstalled(
-            f"render_mode={render_mode!r} needs mvm_env.render ({e}); "
-            "install the extra: pip install 'mvm-env[plot]'") from e
-    car = setup.params
-    return Renderer(render_mode, V_max=car.battery.V_batt, M_brake_max=car.brakes.M_brake_max,
-                    R=car.tyre.R)
-
-
-def _reset_config(env, options) -> bool:
-    """Apply reset(options={"config": {...}}) to an env or vector env; True if it changed."""
-    if not options:
-        return False
-    extra = set(options) - {"config"}
-    if extra:
-        raise ValueError(_unknown("reset options", sorted(extra)[0], ["config"]))
-    new = options.get("config")
-    if not new:
-        return False
-    if not isinstance(new, dict):
-        raise ValueError(f"options['config'] = {new!r}: must be a dict of config "
-                         "changes (see default_config())")
-    env._setup = resolve_config({**env._setup.config, **new})
-    env._cars.set_setup(env._setup)
-    env.metadata = dict(env.metadata, render_fps=1.0 / env._setup.task.vector[tasks.K_CDT])
-    return True
-
-
 def _action_array(action) -> np.ndarray:
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (2,):
@@ -427,20 +70,7 @@ def _action_array(action) -> np.ndarray:
     return a
 
 
-class _Configured:
-    """The resolved configuration of an env or vector env (``self._setup``)."""
-
-    @property
-    def config(self) -> dict:
-        """The resolved configuration (a copy)."""
-        return dict(self._setup.config)
-
-    @property
-    def task(self) -> tasks.Task:
-        return self._setup.task
-
-
-class MVMRaceEnv(_Configured, gym.Env):
+class MVMRaceEnv(Configured, gym.Env):
     """
     ## Description
 
@@ -460,11 +90,13 @@ class MVMRaceEnv(_Configured, gym.Env):
     | Num | Action | Maps to | Unit |
     |-----|--------|---------|------|
     | 0 | voltage | V = (a0 + 1) / 2 * V_batt, in [0, V_batt] (50.9 V default car) | V |
-    | 1 | brake   | M_brake = (a1 + 1) / 2 * M_brake_max, in [0, 550] (60/40 front/rear) | N*m |
+    | 1 | brake   | M_brake = max(a1, 0) * M_brake_max, in [0, 550] (60/40 front/rear) | N*m |
 
-    Finite values outside [-1, 1] are clipped; NaN or inf raises a ValueError naming the
-    component. The applied physical values are in `info["V"]` and `info["M_brake"]` (V is 0
-    once an energy budget is spent).
+    a1 <= 0 does not brake, so the zero action (half voltage, no brake) drives and a
+    zero-mean policy finishes. Finite values outside [-1, 1] are clipped; NaN or inf raises a
+    ValueError naming the component. The mapping and its inverses (`volts_to_action`,
+    `brake_to_action`) are in `mvm_env.actions`. The applied physical values are in
+    `info["V"]` and `info["M_brake"]` (V is 0 once an energy budget is spent).
 
     ## Observation Space
 
@@ -545,23 +177,48 @@ class MVMRaceEnv(_Configured, gym.Env):
 
     ## Arguments
 
-    `gym.make("mvm_env:mvm_env/Sprint-v2", config={...}, render_mode=None)` with the ids
-    mvm_env/Sprint-v2, mvm_env/TimeTrial-v2, mvm_env/EnergyBudget-v2, mvm_env/Eco-v2.
-    `config` overrides `default_config()` (unknown keys raise a ValueError listing the valid
-    ones): format, control_dt [s], physics_dt [s], car (CarParams or TOML path), randomize,
-    randomize_ranges, reward_weights, distance [m], time_limit [s], energy_budget_Wh [Wh].
+    `gym.make("mvm_env:mvm_env/Sprint-v3", config={...}, render_mode=None)` with the ids
+    mvm_env/Sprint-v3, mvm_env/TimeTrial-v3, mvm_env/EnergyBudget-v3, mvm_env/Eco-v3.
+    `config` (a dict, or an `EnvConfig`) overrides the defaults of `mvm_env.config.EnvConfig`;
+    unknown keys and bad values raise a ValueError naming the key, the value and what is
+    allowed:
+
+    | Key | Default | Allowed | Meaning |
+    |-----|---------|---------|---------|
+    | format | 'Sprint' | Sprint, TimeTrial, EnergyBudget, Eco | race format (or a RaceFormat) |
+    | control_dt | 0.1 | (0, 10] s | an action is held this long |
+    | physics_dt | None | [1e-06, 10] s, None | fixed RK4 step (None: chosen per step) |
+    | car | None | CarParams, path, None | CarParams or a TOML car file (None: the default car) |
+    | randomize | False | True, False | draw a car from randomize_ranges at reset |
+    | randomize_ranges | RANDOMIZE_RANGES | name -> (lo, hi) or None | uniform; None: fixed |
+    | reward_weights | {} | part -> >= 0 | overrides of the format's weights |
+    | distance | None | (0, inf] m, None | goal distance (None: the format's) |
+    | time_limit | None | (0, inf] s, None | race time limit (None: the format's) |
+    | energy_budget_Wh | None | (0, inf] Wh, None | battery energy budget (None: the format's) |
+
+    An explicit physics_dt is shrunk to the nearest step dividing control_dt (and must not
+    exceed it); time_limit must be a whole number of control steps. `env.config` is the
+    resolved config as a dict, `env.env_config` as the frozen EnvConfig.
     `reset(options={"config": {...}})` changes the config for this and later episodes.
-    `render_mode`: "human" or "rgb_array" (mvm_env.render, matplotlib).
+
+    `render_mode`: "rgb_array" returns (H, W, 3) uint8 frames (needs matplotlib, `pip install
+    'mvm-env[render]'`; without it render() raises an ImportError saying so, and an instance's
+    `metadata["render_modes"]` leaves the mode out). "human" shows the frames in a window when
+    a display and pygame (or a matplotlib GUI backend) are there; otherwise (headless, bare
+    install) it writes a one-line read-out per frame to stdout, rewritten in place with "\\r".
+    Both play at simulated speed (render_fps = 1 / control_dt).
 
     ## Vectorized environment
 
     `gym.make_vec(id, num_envs=N)` builds `mvm_env.vector.MVMRaceVectorEnv`: all cars in one
     numba batch kernel (parallel over cores for N >= 64), next-step autoreset, per-env
     seeding, bit-identical to N single envs. For Stable-Baselines3 use
-    `agents.sb3_vec_env.MVMRaceSB3VecEnv`.
+    `mvm_lab.sb3_vec_env.MVMRaceSB3VecEnv`.
 
     ## Version History
 
+    * v3: brake = max(a1, 0) · M_brake_max, so action 0 does not brake (v2: (a1 + 1) / 2 ·
+      M_brake_max, half brake at a1 = 0, which stalled any zero-mean policy).
     * v2: the RK4 step is chosen per control step from the state (config physics_dt = None;
       an explicit physics_dt keeps a fixed step, now checked against RK4's stability limit
       and the energy audit); a crash (wheel lift, off track, roll-back) ends the race as a
@@ -586,14 +243,16 @@ class MVMRaceEnv(_Configured, gym.Env):
             raise ValueError(f"render_mode = {render_mode!r}: allowed are "
                              f"{self.metadata['render_modes']} or None")
         self.render_mode = render_mode
-        self.metadata = dict(self.metadata, render_fps=1.0 / self._setup.task.vector[tasks.K_CDT])
+        self.metadata = dict(self.metadata, render_fps=1.0 / self._setup.control_dt,
+                             render_modes=render_modes(self.metadata["render_modes"],
+                                                       render_mode))
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
-        self._cars = _Cars(1, self._setup, kernel="single")
+        self._cars = Cars(1, self._setup, kernel="single")
         self._needs_reset = True
         self._renderer = None
 
-    # --- configuration: config and task from _Configured ------------------------------------
+    # --- configuration: config, env_config and task from Configured -----------------------
 
     @property
     def car(self) -> CarParams:
@@ -603,7 +262,7 @@ class MVMRaceEnv(_Configured, gym.Env):
     # --- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        _reset_config(self, options)
+        reset_config(self, options)
         self._cars.reset_row(0, self.np_random)
         self._needs_reset = False
         if self.render_mode == "human":
@@ -635,7 +294,7 @@ class MVMRaceEnv(_Configured, gym.Env):
                             "render_mode='rgb_array' or 'human' to gym.make")
             return None
         if self._renderer is None:
-            self._renderer = _make_renderer(self.render_mode, self._setup)
+            self._renderer = make_renderer(self.render_mode, self._setup)
         return self._renderer.render(self._cars.readout(0))
 
     def close(self):

@@ -1,6 +1,6 @@
 """Car parameters: one frozen dataclass per structural unit of the paper, plus lookup tables.
 
-Defaults and their provenance are those of ``shared/PARAMETERS.md``; each field carries a
+Defaults and their provenance are those of ``docs/parameters.md``; each field carries a
 ``source`` ("paper", "derived" or "estimate") and a unit in its metadata, so a team with
 measured values knows what to replace first. Per-wheel masses and inertias are given per
 wheel; the physics works with the axle (two wheels) as the paper's structural unit.
@@ -106,7 +106,8 @@ TABLE_X_MAX = 1e8
 
 
 def _f(default, unit, source, rule: Range, doc=""):
-    return field(default=default, metadata={"unit": unit, "source": source, "rule": rule, "doc": doc})
+    return field(default=default,
+                 metadata={"unit": unit, "source": source, "rule": rule, "doc": doc})
 
 
 def _choice(default, options, doc=""):
@@ -143,7 +144,7 @@ class Table:
 
 
 _I_GRID = (10, 25, 50, 75, 104, 150, 200, 250, 300, 400, 500)
-# past the paper's range the tables continue from the analytic forms of PARAMETERS.md, so a car
+# past the paper's range the tables continue from the analytic forms of docs/parameters.md, so a car
 # with a higher voltage or gear ratio stays on saturating flux and growing friction
 _I_EXT = (600, 800, 1000, 1250, 1500, 2000)
 _OMEGA_GRID = (0, 50, 100, 150, 200, 293.2, 400, 500, 600)
@@ -161,7 +162,7 @@ def dynamic_inductance_total(I):
 
 
 def friction_torque_curve(omega):
-    """M_res(omega) = 0.30 + 1.5e-3 omega + 3.7e-6 omega^2 [N*m] (anchored at 1.06 N*m, 2800 rpm)."""
+    """M_res(omega) = 0.30 + 1.5e-3 omega + 3.7e-6 omega^2 [N*m] (1.06 N*m at 2800 rpm)."""
     omega = np.asarray(omega, float)
     return 0.30 + 1.5e-3 * omega + 3.7e-6 * omega ** 2
 
@@ -192,7 +193,8 @@ class Motor:
          0.055e-3, 0.053e-3], _I_EXT, lambda I: 0.35 * dynamic_inductance_total(I)), "A", "H",
         "estimate", "rotor self dynamic inductance", _INDUCTANCE)
     M_res: Table = _t(_OMEGA_GRID + _OMEGA_EXT, _ext(
-        (0.30, 0.38, 0.49, 0.61, 0.75, 1.06, 1.49, 1.98, 2.53), _OMEGA_EXT, friction_torque_curve, 4),
+        (0.30, 0.38, 0.49, 0.61, 0.75, 1.06, 1.49, 1.98, 2.53), _OMEGA_EXT,
+        friction_torque_curve, 4),
         "rad/s", "N*m", "estimate", "bearing + brush friction on the rotor, 1.06 N*m at 2800 rpm",
         Range(0.0, 1e3, why="a friction torque"))
 
@@ -313,7 +315,8 @@ class Model:
 
 UNITS = {
     "motor": Motor, "battery": Battery, "powertrain": Powertrain, "front_wheels": FrontWheels,
-    "rear_wheels": RearWheels, "body": Body, "tyre": Tyre, "air": Air, "brakes": Brakes, "model": Model,
+    "rear_wheels": RearWheels, "body": Body, "tyre": Tyre, "air": Air, "brakes": Brakes,
+    "model": Model,
 }
 
 
@@ -366,7 +369,8 @@ def _check_table(path, value, meta):
     if isinstance(value, dict):
         extra = set(value) - {"x", "y"}
         if extra or not {"x", "y"} <= set(value):
-            raise ParameterError(f"{path}: a table needs exactly the keys 'x' and 'y', got {sorted(value)}")
+            raise ParameterError(f"{path}: a table needs exactly the keys 'x' and 'y', "
+                                 f"got {sorted(value)}")
         try:
             value = Table(tuple(value["x"]), tuple(value["y"]))
         except TypeError:
@@ -505,7 +509,8 @@ class CarParams:
     def __post_init__(self):
         for name, cls in UNITS.items():
             if not isinstance(getattr(self, name), cls):
-                raise ParameterError(f"{name}: must be a {cls.__name__}, got {getattr(self, name)!r}")
+                raise ParameterError(f"{name}: must be a {cls.__name__}, "
+                                     f"got {getattr(self, name)!r}")
         try:
             self._check_whole_car()
         except ParameterError:
@@ -518,7 +523,8 @@ class CarParams:
     @property
     def m0(self) -> float:
         """Body mass incl. driver and stator, without the four wheels [kg] (derived)."""
-        return self.body.m_car + self.body.m_driver - 2 * self.front_wheels.m_f - 2 * self.rear_wheels.m_b
+        b = self.body
+        return b.m_car + b.m_driver - 2 * self.front_wheels.m_f - 2 * self.rear_wheels.m_b
 
     @property
     def m_total(self) -> float:
@@ -621,7 +627,8 @@ class CarParams:
     @classmethod
     def from_dict(cls, data: dict, *, where: str = "parameters") -> "CarParams":
         if not isinstance(data, dict):
-            raise ParameterError(f"{where}: expected a table of structural units, got {type(data).__name__}")
+            raise ParameterError(f"{where}: expected a table of structural units, "
+                                 f"got {type(data).__name__}")
         units = {}
         for unit, values in data.items():
             if unit not in UNITS:

@@ -3,6 +3,7 @@
     r = Renderer("rgb_array")          # or "human"
     frame = r.render(readout)          # (H, W, 3) uint8; None in "human" mode
     r.close()
+    r = human_renderer()               # a window if possible, else a TextRenderer
 
 ``readout`` is a dict with t [s], x [m], v [m/s], I [A], V [V], M_brake [N*m],
 E_batt_Wh [Wh], distance_goal [m] or None, time_limit [s] or None, format (str),
@@ -14,7 +15,9 @@ Frames are drawn with matplotlib's Agg canvas (the ``plot`` extra) on one reused
 figure whose artists are only updated, never re-created. "human" shows the same
 frames in a pygame window (the ``render`` extra) or, without pygame, in a
 matplotlib GUI window. Neither matplotlib nor pygame is imported before a
-Renderer is created.
+Renderer is created. ``TextRenderer`` is "human" without a window (headless, or
+neither GUI library installed): one read-out line per frame on stdout, rewritten in
+place with a carriage return; ``human_renderer`` picks the window or the text line.
 """
 
 from __future__ import annotations
@@ -266,15 +269,7 @@ class Renderer:
         return artist
 
     def _update(self, readout):
-        if not isinstance(readout, dict):
-            raise TypeError(f"readout = {readout!r}: must be a dict with keys {REQUIRED_KEYS}")
-        missing = [k for k in REQUIRED_KEYS if k not in readout]
-        if missing:
-            raise ValueError(f"readout is missing {missing}; required keys: {REQUIRED_KEYS}")
-        t, x = _num(readout, "t"), _num(readout, "x")
-        for key, val in (("t", t), ("x", x)):
-            if val is None or not math.isfinite(val):
-                raise ValueError(f"readout[{key!r}] = {val!r}: must be a finite number")
+        t, x = _checked(readout)
         v, I, V = _num(readout, "v"), _num(readout, "I"), _num(readout, "V")
         M, E = _num(readout, "M_brake"), _num(readout, "E_batt_Wh")
         goal, t_lim = _num(readout, "distance_goal"), _num(readout, "time_limit")
@@ -452,14 +447,7 @@ class Renderer:
             warnings.warn("render window closed; further frames are not shown", stacklevel=2)
 
     def _pace(self, t):
-        """Wait so that shown time runs at ``realtime`` x simulated time."""
-        now = time.perf_counter()
-        if self.realtime and self._wall_prev is not None and t > self._wall_prev[1]:
-            wait = (t - self._wall_prev[1]) / self.realtime - (now - self._wall_prev[0])
-            if wait > 0:
-                time.sleep(min(wait, 1.0))
-                now = time.perf_counter()
-        self._wall_prev = (now, t)
+        self._wall_prev = _pace(self.realtime, self._wall_prev, t)
 
     def close(self):
         """Close the window (if any) and release the figure; safe to call twice."""
@@ -479,6 +467,97 @@ class Renderer:
                     pass
             self._window = None
         self._fig = self._canvas = None
+
+
+class TextRenderer:
+    """"human" without a window: a one-line read-out per frame on stdout (or ``stream``).
+
+    Each frame rewrites the line in place ("\\r"); close() ends it with a newline. Takes the
+    Renderer's keyword arguments (the drawing ones are unused) and paces like it.
+    """
+
+    render_mode = "human"
+
+    def __init__(self, *, stream=None, realtime=1.0, **_drawing):
+        self.stream = stream        # None: sys.stdout at each frame (follows redirection)
+        self.realtime = realtime
+        self._wall_prev = None
+        self._width = 0             # length of the line on screen
+        self._closed = False
+
+    def render(self, readout):
+        """Write the read-out line; returns None, as a "human" render does."""
+        if self._closed:
+            raise RuntimeError("TextRenderer.render() after close(); create a new one")
+        line = text_readout(readout)
+        out = self.stream or sys.stdout
+        out.write("\r" + line.ljust(self._width))
+        out.flush()
+        self._width = len(line)
+        self._wall_prev = _pace(self.realtime, self._wall_prev, float(readout["t"]))
+        return None
+
+    def close(self):
+        """End the line; safe to call twice."""
+        if not self._closed and self._width:
+            (self.stream or sys.stdout).write("\n")
+        self._closed = True
+
+
+def text_readout(readout) -> str:
+    """The read-out as one line: format, t, x, v, V, I, brake torque, battery energy."""
+    t, x = _checked(readout)
+    goal, t_lim = _num(readout, "distance_goal"), _num(readout, "time_limit")
+    goal = f" / {goal:g}" if goal and math.isfinite(goal) and goal > 0 else ""
+    t_lim = f" / {t_lim:g}" if t_lim and math.isfinite(t_lim) and t_lim > 0 else ""
+    v = _num(readout, "v")
+    parts = [str(readout.get("format") or "mvm-env"), f"t {t:.1f}{t_lim} s",
+             f"x {x:.1f}{goal} m", f"v {_fmt(v, '.2f', ' m/s')}",
+             f"V {_fmt(_num(readout, 'V'), '.1f', ' V')}",
+             f"I {_fmt(_num(readout, 'I'), '.0f', ' A')}",
+             f"brake {_fmt(_num(readout, 'M_brake'), '.0f', ' N*m')}",
+             f"E {_fmt(_num(readout, 'E_batt_Wh'), '.3f', ' Wh')}"]
+    return "  ".join(parts)
+
+
+def human_renderer(**kw):
+    """"human": a Renderer window when a display and pygame (or a matplotlib GUI backend)
+    are there, else a TextRenderer. Never raises for a missing display or library."""
+    if _display_available()[0]:
+        r = None
+        try:
+            r = Renderer("human", **kw)
+            r._open_window()
+            return r
+        except (ImportError, RuntimeError):
+            if r is not None:
+                r.close()
+    return TextRenderer(**kw)
+
+
+def _checked(readout):
+    """(t, x) of a readout, after checking it has the required keys and finite t, x."""
+    if not isinstance(readout, dict):
+        raise TypeError(f"readout = {readout!r}: must be a dict with keys {REQUIRED_KEYS}")
+    missing = [k for k in REQUIRED_KEYS if k not in readout]
+    if missing:
+        raise ValueError(f"readout is missing {missing}; required keys: {REQUIRED_KEYS}")
+    t, x = _num(readout, "t"), _num(readout, "x")
+    for key, val in (("t", t), ("x", x)):
+        if val is None or not math.isfinite(val):
+            raise ValueError(f"readout[{key!r}] = {val!r}: must be a finite number")
+    return t, x
+
+
+def _pace(realtime, prev, t):
+    """Wait so that shown time runs at ``realtime`` x simulated time; the new (wall, sim)."""
+    now = time.perf_counter()
+    if realtime and prev is not None and t > prev[1]:
+        wait = (t - prev[1]) / realtime - (now - prev[0])
+        if wait > 0:
+            time.sleep(min(wait, 1.0))
+            now = time.perf_counter()
+    return (now, t)
 
 
 def _segments(u, y0, y1):

@@ -241,15 +241,15 @@ def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = Non
 
     voltage [V] and brake_torque [N*m] may be constants, callables of t (sampled at the start
     of each control interval) or arrays with one value per control interval of ``control_dt``.
-    Samples are recorded every ``record_dt`` (default: control_dt; it must divide control_dt
-    or be a multiple of it). dt: the RK4 step [s],
-    which must divide control_dt and record_dt; None (default): a step chosen for every
-    control interval from the state at its start (docs/physics.md, the integrator); a
-    record_dt below control_dt then rounds the step count up to a multiple of the samples. track: a Track, a builtin
-    track's name or a track file (default: the flat straight). Raises PhysicsError when the car
-    leaves the model's domain (layout.FAULT_NAMES): a wheel lifts, it leaves the road in a
-    corner, it rolls back, its motor outruns the M_res table, or the integration fails (a
-    non-finite state, a step beyond RK4's stability limit, an energy audit that does not close).
+    Samples are recorded every ``record_dt`` (default: control_dt; it must divide control_dt or
+    be a multiple of it). dt: the RK4 step [s], which must divide control_dt and record_dt; None
+    (default): a step chosen for every control interval from the state at its start
+    (docs/physics.md, the integrator); a record_dt below control_dt then rounds the step count
+    up to a multiple of the samples. track: a Track, a builtin track's name or a track file
+    (default: the flat straight). Raises PhysicsError when the car leaves the model's domain
+    (layout.FAULT_NAMES): a wheel lifts, it leaves the road in a corner, it rolls back, its
+    motor outruns the M_res table, or the integration fails (a non-finite state, a step beyond
+    RK4's stability limit, an energy audit that does not close).
     """
     params = params or CarParams()
     if track is not None:

@@ -92,6 +92,7 @@ from .physics.layout import (
     V_S,
     X,
 )
+from .actions import action_to_inputs
 from .physics.tyre import slip
 
 WH = 3600.0  # [J / Wh]
@@ -274,9 +275,13 @@ def _r_total(p):
     return p[P_R_S] + p[P_R_R] + p[P_R_BATT] + p[P_R_WIRE]
 
 
+_to_inputs = njit(cache=True, inline="always")(action_to_inputs)
+
+
 @njit(cache=True)
 def apply_actions(A, Y, P, task, R, V, M):
-    """Clip actions to [-1, 1] and map them to V [V] and M_brake [N*m]; remember (x0, E0).
+    """Clip actions to [-1, 1] and map them to V [V] and M_brake [N*m] (``mvm_env.actions``);
+    remember (x0, E0).
 
     Returns the flat index (car * 2 + component) of the first non-finite action, or -1 if all
     are finite, or -2 if all are finite and some car may spend its energy budget within this
@@ -294,8 +299,7 @@ def apply_actions(A, Y, P, task, R, V, M):
         a0 = min(max(a0, -1.0), 1.0)
         a1 = min(max(a1, -1.0), 1.0)
         R[j, R_A0], R[j, R_A1] = a0, a1
-        V[j] = 0.5 * (a0 + 1.0) * P[j, P_V_BATT]
-        M[j] = 0.5 * (a1 + 1.0) * P[j, P_M_BRAKE_MAX]
+        V[j], M[j] = _to_inputs(a0, a1, P[j, P_V_BATT], P[j, P_M_BRAKE_MAX])
         R[j, R_X0], R[j, R_E0] = Y[j, X], Y[j, E_BATT]
         if has_budget:
             left = task[K_BUDGET] - Y[j, E_BATT]

@@ -1,18 +1,18 @@
 """MVMRaceVectorEnv: N race cars stepped together by the numba batch kernel.
 
     >>> import gymnasium as gym
-    >>> envs = gym.make_vec("mvm_env:mvm_env/Eco-v2", num_envs=256)   # vector_entry_point
+    >>> envs = gym.make_vec("mvm_env:mvm_env/Eco-v3", num_envs=256)   # vector_entry_point
     >>> obs, info = envs.reset(seed=0)                                  # env i gets seed 0 + i
     >>> obs, rew, term, trunc, info = envs.step(envs.action_space.sample())
 
-Same physics, rewards and episode ends as N ``MVMRaceEnv`` (the shared ``_Cars`` core and
-``mvm_env.tasks`` batch functions), bit-identical to them. Autoreset is Gymnasium's default
-next-step mode: the step after a sub-env terminates or truncates returns its reset
-observation with reward 0 and both flags False, and ignores its action. Truncation comes
-from this env's own step counter (``max_episode_steps``, default: the race time limit /
-control_dt + 10). info holds arrays over the envs ("V", "M_brake", "t", "x", "v", "E_batt",
-"battery_cut", "rewards": {part: array}) with "_key" masks, and "race" (a dict of arrays)
-with the "_race" mask for the envs whose episode ended this step.
+Same physics, rewards, action mapping and episode ends as N ``MVMRaceEnv`` (the shared
+``mvm_env.fleet.Cars`` core and ``mvm_env.tasks`` batch functions), bit-identical to them.
+Autoreset is Gymnasium's default next-step mode: the step after a sub-env terminates or
+truncates returns its reset observation with reward 0 and both flags False, and ignores its
+action. Truncation comes from this env's own step counter (``max_episode_steps``, default:
+the race time limit / control_dt + 10). info holds arrays over the envs ("V", "M_brake", "t",
+"x", "v", "E_batt", "battery_cut", "rewards": {part: array}) with "_key" masks, and "race" (a
+dict of arrays) with the "_race" mask for the envs whose episode ended this step.
 """
 
 from __future__ import annotations
@@ -23,14 +23,20 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from . import tasks
-from .env import ResetNeeded, _Cars, _Configured, _make_renderer, _reset_config, resolve_config
+from .fleet import (
+    PARALLEL_MIN_ENVS,
+    Cars,
+    Configured,
+    ResetNeeded,
+    kernel_for,
+    make_renderer,
+    render_modes,
+    reset_config,
+    resolve_config,
+)
 from .tasks import OBS_HIGH, OBS_LOW, R_CUT, R_E, R_M, R_PARTS, R_T, R_V, R_VS, R_X, REWARD_PARTS
 
 __all__ = ["MVMRaceVectorEnv", "PARALLEL_MIN_ENVS", "seed_list"]
-
-#: With this many cars or more the batch is spread over the cores (numba prange) by default.
-PARALLEL_MIN_ENVS = 64
 
 
 def seed_list(seed, num_envs: int) -> list:
@@ -45,18 +51,7 @@ def seed_list(seed, num_envs: int) -> list:
     return seeds
 
 
-def _kernel(parallel, num_envs):
-    if parallel == "auto":
-        return "parallel" if num_envs >= PARALLEL_MIN_ENVS else "batch"
-    if parallel is True:
-        return "parallel"
-    if parallel is False:
-        return "batch"
-    raise ValueError(f"parallel = {parallel!r}: must be True, False or 'auto' (parallel for "
-                     f"num_envs >= {PARALLEL_MIN_ENVS})")
-
-
-class MVMRaceVectorEnv(_Configured, VectorEnv):
+class MVMRaceVectorEnv(Configured, VectorEnv):
     """N independent cars of one config (see the module docstring and ``MVMRaceEnv``).
 
     Args:
@@ -85,13 +80,15 @@ class MVMRaceVectorEnv(_Configured, VectorEnv):
         self._max_steps_arg = max_episode_steps
         self.max_episode_steps = self._max_steps(self._setup)
         self.render_mode = render_mode
-        self.kernel = _kernel(parallel, self.num_envs)
-        self.metadata = dict(self.metadata, render_fps=1.0 / self._setup.task.vector[tasks.K_CDT])
+        self.kernel = kernel_for(parallel, self.num_envs)
+        self.metadata = dict(self.metadata, render_fps=1.0 / self._setup.control_dt,
+                             render_modes=render_modes(self.metadata["render_modes"],
+                                                       render_mode))
         self.single_action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.single_observation_space = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._cars = _Cars(self.num_envs, self._setup, kernel=self.kernel)
+        self._cars = Cars(self.num_envs, self._setup, kernel=self.kernel)
         self._rngs = [None] * self.num_envs
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self.prev_done = np.zeros(self.num_envs, dtype=np.bool_)
@@ -110,7 +107,7 @@ class MVMRaceVectorEnv(_Configured, VectorEnv):
         """Reset every car; seed int s gives env i the seed s + i, or pass a list of seeds."""
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else None)
         seeds = seed_list(seed, self.num_envs)
-        if _reset_config(self, options):
+        if reset_config(self, options):
             self.max_episode_steps = self._max_steps(self._setup)
         for j, s in enumerate(seeds):
             if s is not None or self._rngs[j] is None:
@@ -139,7 +136,7 @@ class MVMRaceVectorEnv(_Configured, VectorEnv):
         resetting = self.prev_done
         any_reset = bool(resetting.any())
         if any_reset:
-            cars.A[resetting] = -1.0      # their actions are ignored (next-step autoreset)
+            cars.A[resetting] = -1.0      # ignored (next-step autoreset): 0 V, no brake
         cars.step(batch=True)
         self.steps += 1
         reward = cars.reward.copy()
@@ -197,7 +194,7 @@ class MVMRaceVectorEnv(_Configured, VectorEnv):
         if self.render_mode is None:
             return None
         if self._renderers is None:
-            self._renderers = [_make_renderer(self.render_mode, self._setup)
+            self._renderers = [make_renderer(self.render_mode, self._setup)
                                for _ in range(self.num_envs)]
         return tuple(r.render(self._cars.readout(j)) for j, r in enumerate(self._renderers))
 

@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents import baselines as B
-from agents.evaluation import bootstrap_ci, iqm, normalized_score, rollout
-from agents.policy import (ConstantPolicy, FunctionPolicy, ObsDecoder, Policy, SchedulePolicy,
+from mvm_lab import baselines as B
+from mvm_lab.evaluation import bootstrap_ci, iqm, normalized_score
+from mvm_lab.rollout import rollout
+from mvm_lab.policy import (ConstantPolicy, FunctionPolicy, ObsDecoder, Policy, SchedulePolicy,
                            volts_to_action)
 from mvm_env import simulate
 from mvm_env.env import OBS_NAMES
@@ -20,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(autouse=True)
 def _baseline_cache(tmp_path, monkeypatch):
-    """New tunings go to a temporary folder, never into the shipped agents/cache."""
+    """New tunings go to a temporary folder, never into the shipped mvm_lab/cache."""
     monkeypatch.setenv("MVM_BASELINE_CACHE", str(tmp_path / "baseline_cache"))
 SHORT = {"format": "Sprint", "distance": 20.0}      # a 20 m sprint: ~4 s, 40 control steps
 
@@ -114,7 +115,7 @@ def test_retune_keeps_the_better_of_cached_and_new(tmp_path):
 
 
 def test_de_tuner_improves_on_its_start(tmp_path):
-    from agents.tuning import de_tune
+    from mvm_lab.tuning import de_tune
 
     dec = ObsDecoder(SHORT)
     cfg = {"format": "Sprint", "distance": 20.0}
@@ -178,10 +179,13 @@ def test_evaluate_cli_on_a_baseline_writes_table_and_files(tmp_path):
     assert rows["full"]["return"] == pytest.approx(s["reference"]["J_const"])
 
 
-def _fake_run(tmp_path, env_id="mvm_env/TimeTrial-v2"):
-    run = tmp_path / "ppo" / "TimeTrial-v2_1"
-    run.mkdir(parents=True)
-    (run / "config.yml").write_text(f"algo: ppo\nenv_id: {env_id}\nnormalize: true\n")
+def _fake_run(tmp_path, env_id="mvm_env/TimeTrial-v3"):
+    """A run folder in the RL Zoo layout with its config but no model."""
+    name = env_id.replace("/", "-")
+    run = tmp_path / "ppo" / f"{name}_1"
+    (run / name).mkdir(parents=True)
+    (run / name / "config.yml").write_text("policy: MlpPolicy\nnormalize: true\n")
+    (run / name / "args.yml").write_text(f"algo: ppo\nenv: {env_id}\nseed: 0\n")
     return run
 
 
@@ -196,13 +200,13 @@ def test_evaluate_bad_inputs_are_clear(tmp_path):
     assert "did you mean 'traction'" in err(["tracton", "--no-plot"])
     run = _fake_run(tmp_path)
     msg = err([str(run), "--format", "Sprint", "--no-plot"])
-    assert "TimeTrial-v2.zip: model file not found" in msg
+    assert "mvm_env-TimeTrial-v3.zip: model file not found" in msg
     (run / "best_model.zip").write_bytes(b"garbage")
     assert "best_model.zip: corrupt model file" in err([str(run), "--no-plot"])
 
 
 def test_gear_sweep_short_sprint(tmp_path):
-    from agents.gear import gear_sweep, parse_ratios
+    from mvm_lab.gear import gear_sweep, parse_ratios
 
     assert parse_ratios("3:4:0.5") == [3.0, 3.5, 4.0]
     with pytest.raises(ValueError, match="lo:hi:step"):

@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from mvm_env import CarParams, study
+from mvm_env import CarParams
+from mvm_lab import study
 from mvm_env.physics import DEFAULT_DT
 
 

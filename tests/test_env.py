@@ -14,13 +14,10 @@ import pytest
 import mvm_env
 from mvm_env import CarParams
 from mvm_env.env import (
-    OBS_NAMES,
     RANDOMIZE_RANGES,
     MVMRaceEnv,
     ResetNeeded,
-    decode_obs,
     default_config,
-    obs_scales,
 )
 from mvm_env.tasks import FORMATS, WH
 
@@ -39,15 +36,47 @@ def _run(env, actions, seed=0, options=None):
     return out, info
 
 
+HEADLESS = ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")
+
+
 @pytest.mark.parametrize("env_id", IDS)
-def test_gymnasium_check_env_no_warnings(env_id):
+def test_gymnasium_check_env_headless_no_warnings(env_id, monkeypatch, capsys):
+    """check_env tries every render mode; "human" without a display is a text read-out."""
     from gymnasium.utils.env_checker import check_env
+    for var in HEADLESS:
+        monkeypatch.delenv(var, raising=False)
     env = gym.make(env_id)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        # rendering is checked by the render module's tests ("human" needs a display)
-        check_env(env.unwrapped, skip_render_check=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
     env.close()
+    assert [str(w.message) for w in caught] == []
+    out = capsys.readouterr().out
+    assert "\r" in out and "t 0.0" in out and "E 0.000 Wh" in out   # the "human" frames
+
+
+def test_passive_checker_of_gym_make_does_not_warn():
+    for env_id in IDS:
+        env = gym.make(env_id)                   # wrapped in PassiveEnvChecker
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            env.reset(seed=0)
+            for _ in range(3):
+                env.step(env.action_space.sample())
+            env.step(np.zeros(2, np.float32))
+        env.close()
+        assert [str(w.message) for w in caught] == [], env_id
+
+
+def test_vector_env_checker_if_gymnasium_has_one():
+    import gymnasium.utils.env_checker as checker
+    check = getattr(checker, "check_vector_env", None)
+    if check is None:
+        pytest.skip(f"gymnasium {gym.__version__} has no vector env checker")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check(gym.make_vec("mvm_env/Sprint-v3", num_envs=2))
+    assert [str(w.message) for w in caught] == []
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -92,7 +121,7 @@ SUBPROCESS_MAKE = textwrap.dedent("""
     import sys
     {block}
     import gymnasium as gym
-    env = gym.make("mvm_env:mvm_env/Sprint-v2")
+    env = gym.make("mvm_env:mvm_env/Sprint-v3")
     obs, info = env.reset(seed=0)
     obs, r, term, trunc, info = env.step(env.action_space.sample())
     assert obs.shape == (13,) and not term
@@ -101,14 +130,55 @@ SUBPROCESS_MAKE = textwrap.dedent("""
     print("OK", sorted(k for k in gym.registry if k.startswith("mvm_env/")))
 """)
 
-BLOCK_HEAVY = textwrap.dedent("""
-    class _Block:
-        def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in ("torch", "stable_baselines3"):
-                raise ImportError(f"blocked for the test: {name}")
-            return None
-    sys.meta_path.insert(0, _Block())
+def blocker(*names) -> str:
+    """Code for a subprocess that makes importing the packages `names` fail."""
+    return textwrap.dedent(f"""
+        class _Block:
+            def find_spec(self, name, path=None, target=None):
+                if name.split(".")[0] in {names!r}:
+                    raise ImportError(f"blocked for the test: {{name}}")
+                return None
+        sys.meta_path.insert(0, _Block())
+    """)
+
+
+BLOCK_HEAVY = blocker("torch", "stable_baselines3")
+BARE = ("torch", "stable_baselines3", "matplotlib", "pygame", "moviepy", "imageio")
+
+SUBPROCESS_BARE_RENDER = textwrap.dedent("""
+    import sys
+    {block}
+    import warnings
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+    import mvm_env  # noqa: F401
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gym.make("mvm_env/Sprint-v3").unwrapped)
+        env = gym.make("mvm_env/Sprint-v3", render_mode="rgb_array")   # no error at make
+        env.reset(seed=0)
+        try:
+            env.render()
+        except ImportError as e:
+            print("\\nERR", e)
+    assert [str(w.message) for w in caught] == [], [str(w.message) for w in caught]
+    for mod in ("matplotlib", "pygame"):
+        assert mod not in sys.modules, mod
+    print("OK")
 """)
+
+
+def test_bare_install_headless_check_env_and_rgb_array_names_the_extra():
+    """Without matplotlib and pygame: check_env passes silently ("human" is a text line),
+    and rgb_array raises an ImportError naming the extra, at render() only."""
+    env = {k: v for k, v in os.environ.items() if k not in HEADLESS}
+    code = SUBPROCESS_BARE_RENDER.format(block=blocker(*BARE))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, timeout=300, env=env)
+    assert res.returncode == 0, res.stderr
+    assert "OK" in res.stdout and "t 0.0" in res.stdout
+    assert "ERR render_mode='rgb_array' needs matplotlib" in res.stdout
+    assert "pip install 'mvm-env[render]'" in res.stdout
 
 
 @pytest.mark.parametrize("block", [False, True], ids=["fresh", "no-torch-no-sb3"])
@@ -117,21 +187,21 @@ def test_make_in_fresh_interpreter(block):
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, timeout=120)
     assert res.returncode == 0, res.stderr
-    assert "OK" in res.stdout and "mvm_env/Eco-v2" in res.stdout
+    assert "OK" in res.stdout and "mvm_env/Eco-v3" in res.stdout
 
 
 def test_blocker_really_blocks():
-    code = BLOCK_HEAVY + "\nimport agents.sb3_vec_env\n"
+    code = BLOCK_HEAVY + "\nimport mvm_lab.sb3_vec_env\n"
     res = subprocess.run([sys.executable, "-c", "import sys\n" + code], capture_output=True,
                          text=True, cwd=ROOT, timeout=120)
     assert res.returncode != 0 and "blocked for the test" in res.stderr
-    res = subprocess.run([sys.executable, "-c", "import sys\n" + BLOCK_HEAVY + "\nimport agents"],
+    res = subprocess.run([sys.executable, "-c", "import sys\n" + BLOCK_HEAVY + "\nimport mvm_lab"],
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert res.returncode == 0, res.stderr   # agents/__init__ stays light
+    assert res.returncode == 0, res.stderr   # mvm_lab/__init__ stays light
 
 
 def test_async_vector_env_subprocess_workers():
-    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("mvm_env:mvm_env/Eco-v2")] * 2)
+    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("mvm_env:mvm_env/Eco-v3")] * 2)
     try:
         obs, _ = envs.reset(seed=[3, 4])
         assert obs.shape == (2, 13)
@@ -145,9 +215,9 @@ def test_async_vector_env_subprocess_workers():
 def test_same_seed_same_trajectory_and_different_seed_differs():
     rng = np.random.default_rng(5)
     actions = rng.uniform(-1.2, 1.2, (150, 2)).astype(np.float32)
-    a, info_a = _run(gym.make("mvm_env/Sprint-v2", config={"randomize": True}), actions, seed=7)
-    b, info_b = _run(gym.make("mvm_env/Sprint-v2", config={"randomize": True}), actions, seed=7)
-    c, _ = _run(gym.make("mvm_env/Sprint-v2", config={"randomize": True}), actions, seed=8)
+    a, info_a = _run(gym.make("mvm_env/Sprint-v3", config={"randomize": True}), actions, seed=7)
+    b, info_b = _run(gym.make("mvm_env/Sprint-v3", config={"randomize": True}), actions, seed=7)
+    c, _ = _run(gym.make("mvm_env/Sprint-v3", config={"randomize": True}), actions, seed=8)
     assert len(a) == len(b)
     for u, v in zip(a, b):
         assert np.array_equal(u, v)
@@ -177,7 +247,7 @@ def test_randomization_draws_within_ranges_and_applies():
 
 
 def test_pickle_round_trip_then_step_identically():
-    env = gym.make("mvm_env/EnergyBudget-v2", config={"randomize": True})
+    env = gym.make("mvm_env/EnergyBudget-v3", config={"randomize": True})
     env.reset(seed=3)
     a = np.array([0.3, -0.9], np.float32)
     for _ in range(20):
@@ -197,7 +267,7 @@ def test_pickle_round_trip_then_step_identically():
                                             ((0.0, np.inf), 1, "brake"),
                                             ((-np.inf, np.nan), 0, "voltage")])
 def test_nan_or_inf_action_raises_naming_component(bad, idx, name):
-    env = gym.make("mvm_env/TimeTrial-v2")
+    env = gym.make("mvm_env/TimeTrial-v3")
     env.reset(seed=0)
     with pytest.raises(ValueError, match=rf"action\[{idx}\] \({name}\)"):
         env.step(np.array(bad, np.float32))
@@ -224,7 +294,7 @@ def test_step_before_reset_and_after_end_errors():
     with pytest.raises(ResetNeeded):
         raw.step(np.zeros(2, np.float32))
     with pytest.raises(gym.error.ResetNeeded):
-        gym.make("mvm_env/Sprint-v2").step(np.zeros(2, np.float32))
+        gym.make("mvm_env/Sprint-v3").step(np.zeros(2, np.float32))
     raw = MVMRaceEnv({"format": "Sprint", "time_limit": 0.5})
     raw.reset(seed=0)
     term = False
@@ -241,8 +311,9 @@ def test_config_validation():
     assert default_config()["control_dt"] == 0.1             # a fresh dict every call
     with pytest.raises(ValueError, match=r"unknown key 'contol_dt'.*did you mean 'control_dt'"
                                          r".*valid: format, control_dt"):
-        gym.make("mvm_env/Sprint-v2", config={"contol_dt": 0.05})
-    with pytest.raises(ValueError, match=r"format = 'Drag'.*Sprint, TimeTrial, EnergyBudget, Eco"):
+        gym.make("mvm_env/Sprint-v3", config={"contol_dt": 0.05})
+    with pytest.raises(ValueError, match=r"config\['format'\] = 'Drag'.*Sprint, TimeTrial, "
+                                         r"EnergyBudget, Eco"):
         MVMRaceEnv({"format": "Drag"})
     with pytest.raises(ValueError, match=r"control_dt.*-0.1"):
         MVMRaceEnv({"control_dt": -0.1})
@@ -267,7 +338,7 @@ def test_config_validation():
 def test_config_overrides_car_file_and_reset_options(tmp_path):
     path = tmp_path / "car.toml"
     CarParams().replace(i12=6.0).to_toml(path)
-    env = gym.make("mvm_env/Sprint-v2", config={"car": str(path), "control_dt": 0.2})
+    env = gym.make("mvm_env/Sprint-v3", config={"car": str(path), "control_dt": 0.2})
     env.reset(seed=0)
     assert env.unwrapped.car.powertrain.i12 == 6.0
     assert env.unwrapped.task.n_limit == 300
@@ -293,13 +364,13 @@ def test_physics_dt_is_chosen_per_step_or_explicit_and_divides_control_dt():
 
 def test_no_registered_time_limit_and_make_vec_fits_its_steps_to_the_config():
     """make_vec once kept the registered 1450 steps against Eco's 2880 at control_dt 0.05."""
-    env = gym.make("mvm_env/Eco-v2", config={"control_dt": 0.05})
+    env = gym.make("mvm_env/Eco-v3", config={"control_dt": 0.05})
     assert env.spec.max_episode_steps is None
-    vec = gym.make_vec("mvm_env/Eco-v2", num_envs=2, config={"control_dt": 0.05})
+    vec = gym.make_vec("mvm_env/Eco-v3", num_envs=2, config={"control_dt": 0.05})
     assert vec.max_episode_steps == 2880 + 10
-    env = mvm_env.make("mvm_env/Sprint-v2", config={"control_dt": 0.05})
+    env = mvm_env.make("mvm_env/Sprint-v3", config={"control_dt": 0.05})
     assert env.spec.max_episode_steps == 1210
-    env = mvm_env.make("mvm_env/Eco-v2", config={"control_dt": 0.2})
+    env = mvm_env.make("mvm_env/Eco-v3", config={"control_dt": 0.2})
     assert env.spec.max_episode_steps == 730
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -307,7 +378,7 @@ def test_no_registered_time_limit_and_make_vec_fits_its_steps_to_the_config():
 
 
 def test_render_rgb_array_readout():
-    env = gym.make("mvm_env/Sprint-v2", render_mode="rgb_array")
+    env = gym.make("mvm_env/Sprint-v3", render_mode="rgb_array")
     env.reset(seed=0)
     env.step(np.array([1.0, -1.0], np.float32))
     frame = env.render()
@@ -318,21 +389,25 @@ def test_render_rgb_array_readout():
             "format"} <= set(readout)
 
 
-@pytest.mark.parametrize("old", ["mvm_env/Sprint-v0", "mvm_env/Sprint-v1"])
-def test_old_ids_point_to_v2(old):
-    """The env changed (v1: physics v2; v2: the integrator): gymnasium names the id to use."""
+@pytest.mark.parametrize("old", ["mvm_env/Sprint-v0", "mvm_env/Sprint-v1", "mvm_env/Sprint-v2",
+                                 "mvm_env/Eco-v2"])
+def test_old_ids_point_to_v3(old):
+    """The env changed (v1: physics v2; v2: the integrator; v3: the brake mapping):
+    gymnasium names the id to use."""
     from gymnasium.error import DeprecatedEnv
 
-    with pytest.raises(DeprecatedEnv, match="Sprint-v2"), pytest.warns(DeprecationWarning):
+    new = old.rsplit("-", 1)[0] + "-v3"
+    with pytest.raises(DeprecatedEnv, match=new), pytest.warns(DeprecationWarning):
         gym.make(old)
     doc = MVMRaceEnv.__doc__
     assert "Version History" in doc and "* v1: physics v2" in doc and "* v2: the RK4" in doc
+    assert "* v3: brake = max(a1, 0) · M_brake_max, so action 0 does not brake" in doc
 
 
 def test_a_lifting_wheel_is_a_dnf_with_its_reason_in_the_env_and_the_vector_env():
     """The env kernels check every RK4 stage (v0 let a car with l_b = 1 mm win the Sprint)."""
     car = CarParams().replace(l_b=0.001)
-    env = gym.make("mvm_env/Sprint-v2", config={"car": car})
+    env = gym.make("mvm_env/Sprint-v3", config={"car": car})
     env.reset(seed=0)
     for _ in range(50):
         _, reward, terminated, truncated, info = env.step(np.array([1.0, -1.0], np.float32))
@@ -343,7 +418,7 @@ def test_a_lifting_wheel_is_a_dnf_with_its_reason_in_the_env_and_the_vector_env(
     assert not race["finished"] and "wheel lifts off" in race["dnf_reason"]
     assert info["rewards"]["dnf"] == -1.0
     assert info["rewards"]["time"] == pytest.approx(-1.0)      # charged the whole clock
-    envs = gym.make_vec("mvm_env/Sprint-v2", num_envs=3, config={"car": car})
+    envs = gym.make_vec("mvm_env/Sprint-v3", num_envs=3, config={"car": car})
     envs.reset(seed=0)
     _, _, term, _, info = envs.step(np.tile(np.array([1.0, -1.0], np.float32), (3, 1)))
     assert term.all() and all("wheel lifts off" in r for r in info["race"]["dnf_reason"])

@@ -9,8 +9,8 @@ from mvm_env import simulate
 from mvm_env.tasks import WH
 
 
-@pytest.mark.parametrize("env_id, action", [("mvm_env/Sprint-v2", [1.0, -1.0]),
-                                            ("mvm_env/Eco-v2", [-0.3, -1.0])])
+@pytest.mark.parametrize("env_id, action", [("mvm_env/Sprint-v3", [1.0, -1.0]),
+                                            ("mvm_env/Eco-v3", [-0.3, -1.0])])
 def test_finish_time_and_energy_are_interpolated(env_id, action):
     env = gym.make(env_id)
     env.reset(seed=0)

@@ -170,14 +170,14 @@ def test_documented_ranges_match_the_code():
 
 
 def test_existing_cars_stay_valid():
-    from mvm_env.env import RANDOMIZE_RANGES, _RANDOMIZE_FIELD
+    from mvm_env.config import RANDOMIZE_FIELDS, RANDOMIZE_RANGES
 
     _finite_car(CarParams())
     _finite_car(CarParams.paper())
     for name, (lo, hi) in RANDOMIZE_RANGES.items():
         for v in (lo, hi):
             value = v * 50.9 if name == "V_batt_factor" else v
-            _finite_car(CarParams().replace(**{_RANDOMIZE_FIELD[name]: value}))
+            _finite_car(CarParams().replace(**{RANDOMIZE_FIELDS[name]: value}))
     for changes in ({"l_b": 0.001}, {"l_f": 0.01, "l_b": 3.0}, {"l_f": 3.0, "l_b": 0.01},
                     {"R_s": 17.69}, {"w": 0.5, "l_f": 0.7, "l_b": 0.35},
                     {"i12": 5.0, "eta": 1.0, "J_r": 0.05}, {"balance": 0.1, "roll_scale": 2.0,

@@ -90,7 +90,7 @@ out = {"steps": 0, "errors": [], "nonfinite": 0, "other": []}
 def test_vector_env_physics_dt_0_01_full_throttle_does_not_crash():
     """Issue: make(Sprint, physics_dt=0.01) x 4 envs, 600 steps of [1, -1]: SIGSEGV (rc 139)."""
     code = ENV_LOOP + """
-env = gym.make_vec("mvm_env/Sprint-v2", num_envs=4, config={"physics_dt": 0.01})
+env = gym.make_vec("mvm_env/Sprint-v3", num_envs=4, config={"physics_dt": 0.01})
 env.reset(seed=0)
 a = np.tile([1.0, -1.0], (4, 1)).astype(np.float32)
 for k in range(600):
@@ -128,7 +128,7 @@ def test_large_physics_dt_is_never_silent_nan(physics_dt):
 def test_control_dt_equal_physics_dt_1s_cannot_win_the_sprint():
     """Issue: control_dt = physics_dt = 1.0 finishes the Sprint in 1.2e-6 s on 3.7e6 Wh."""
     code = ENV_LOOP + """
-env = gym.make("mvm_env/Sprint-v2", config={"control_dt": 1.0, "physics_dt": 1.0})
+env = gym.make("mvm_env/Sprint-v3", config={"control_dt": 1.0, "physics_dt": 1.0})
 env.reset(seed=0)
 ret = 0.0
 try:
@@ -155,7 +155,7 @@ def test_physics_dt_1e_300_is_a_value_error():
     """Issue: physics_dt = 1e-300 raises a numba TypingError."""
     code = ENV_LOOP + """
 try:
-    env = gym.make("mvm_env/Sprint-v2", config={"physics_dt": 1e-300})
+    env = gym.make("mvm_env/Sprint-v3", config={"physics_dt": 1e-300})
     env.reset(seed=0)
     env.step(np.array([1.0, -1.0], np.float32))
     out["other"].append("accepted")
@@ -176,7 +176,7 @@ def test_physics_dt_1e_9_is_refused_or_fast():
     code = ENV_LOOP + """
 import time
 try:
-    env = gym.make("mvm_env/Sprint-v2", config={"physics_dt": 1e-9})
+    env = gym.make("mvm_env/Sprint-v3", config={"physics_dt": 1e-9})
     env.reset(seed=0)
     t0 = time.perf_counter()
     env.step(np.array([1.0, -1.0], np.float32))
@@ -196,7 +196,7 @@ def test_make_vec_sets_max_episode_steps_from_the_config():
     import gymnasium as gym
 
     import mvm_env  # noqa: F401
-    env = gym.make_vec("mvm_env/Eco-v2", num_envs=2, config={"control_dt": 0.05})
+    env = gym.make_vec("mvm_env/Eco-v3", num_envs=2, config={"control_dt": 0.05})
     assert env.unwrapped.max_episode_steps >= 2880
 
 

@@ -31,7 +31,7 @@ def test_once_a_segfault_now_a_clear_error():
     walked the table search past its end); now the step is refused before it is taken."""
     r = _run_isolated("""
         import gymnasium as gym, numpy as np, mvm_env
-        env = gym.make_vec("mvm_env/Sprint-v2", num_envs=4, config={"physics_dt": 0.01})
+        env = gym.make_vec("mvm_env/Sprint-v3", num_envs=4, config={"physics_dt": 0.01})
         env.reset(seed=0)
         try:
             for _ in range(600):
@@ -63,7 +63,7 @@ def test_a_non_finite_state_is_a_fault_not_a_read_past_the_tables():
 @pytest.mark.parametrize("dt", [0.002, 0.005, 0.02, 0.05])
 def test_large_explicit_steps_raise_instead_of_nan(dt):
     """physics_dt 0.002..0.05 once gave NaN observations and rewards for hundreds of steps."""
-    env = gym.make("mvm_env/Sprint-v2", config={"physics_dt": dt})
+    env = gym.make("mvm_env/Sprint-v3", config={"physics_dt": dt})
     env.reset(seed=0)
     with pytest.raises(PhysicsError, match=r"the car: (the RK4 step is beyond its stability "
                                            r"limit .*physics_dt=None|the energy audit does "
@@ -77,7 +77,7 @@ def test_large_explicit_steps_raise_instead_of_nan(dt):
 
 def test_a_one_second_step_cannot_win_the_sprint():
     """control_dt = physics_dt = 1 s once 'finished' in 1.2e-6 s on 3.7e6 Wh (return 2.0)."""
-    env = gym.make("mvm_env/Sprint-v2", config={"physics_dt": 1.0, "control_dt": 1.0})
+    env = gym.make("mvm_env/Sprint-v3", config={"physics_dt": 1.0, "control_dt": 1.0})
     env.reset(seed=0)
     with pytest.raises(PhysicsError, match="beyond its stability limit"):
         env.step(np.array([1.0, -1.0], np.float32))
@@ -151,7 +151,7 @@ def test_a_car_too_stiff_for_any_step_is_a_fault_that_says_so():
 
 
 def test_vector_env_names_the_car_of_a_physics_error():
-    envs = gym.make_vec("mvm_env/Sprint-v2", num_envs=3, config={"physics_dt": 0.05})
+    envs = gym.make_vec("mvm_env/Sprint-v3", num_envs=3, config={"physics_dt": 0.05})
     envs.reset(seed=0)
     with pytest.raises(PhysicsError, match=r"car 0 of the vector env: the RK4 step .* at "
                                            r"t = 0\.0000\.\.0\.1000 s"):
@@ -167,7 +167,7 @@ def test_batch_and_single_kernels_agree_bitwise_with_the_chosen_step():
     tab = pack(cars[0])[1]
     Y1, Y2, Y3 = (np.zeros((5, N_STATE)) for _ in range(3))
     n2, n3 = np.zeros(5, np.int64), np.zeros(5, np.int64)
-    for k in range(30):
+    for _ in range(30):
         V = rng.uniform(0, V_FULL, 5)
         M = np.where(rng.uniform(size=5) < 0.2, rng.uniform(0, 300, 5), 0.0)
         n1 = [rk4_period(Y1[j], V[j], M[j], P[j], tab, 0.1, 0) for j in range(5)]
@@ -200,7 +200,7 @@ def test_a_crash_on_a_coarse_explicit_step_must_close_its_audit():
                                  "front_wheels.J_f": 0.1824017929037447})
     full = np.array([1.0, -1.0], np.float32)
     for dt in (0.001297909641301023, None):
-        env = gym.make("mvm_env/Eco-v2", config={"control_dt": 0.1, "car": car,
+        env = gym.make("mvm_env/Eco-v3", config={"control_dt": 0.1, "car": car,
                                                  "physics_dt": dt})
         env.reset(seed=1)
         if dt is not None:

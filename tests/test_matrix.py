@@ -1,6 +1,6 @@
-"""agents.matrix: which runs it trains, resumes or restarts, and what it reads back."""
+"""mvm_lab.matrix: which runs it trains, resumes or restarts, and what it reads back."""
 
-from agents import matrix as X
+from mvm_lab import matrix as X
 
 
 def test_commands_train_resume_or_restart(tmp_path):
@@ -11,11 +11,11 @@ def test_commands_train_resume_or_restart(tmp_path):
     run.mkdir(parents=True)                  # died before its first checkpoint: restart
     assert "--resume" not in X._command(tmp_path, 1, "ppo", "Eco", [])
     assert not run.exists()
-    (run / "checkpoints").mkdir(parents=True)
-    (run / "checkpoints" / "rl_model_64_steps.zip").write_bytes(b"PK")
+    run.mkdir(parents=True)                  # checkpoints sit in the run folder (Zoo layout)
+    (run / "rl_model_64_steps.zip").write_bytes(b"PK")
     assert "--resume" in X._command(tmp_path, 1, "ppo", "Eco", [])
     assert not X._finished(run, "Eco")
-    (run / "Eco-v2.zip").write_bytes(b"PK")
+    (run / "mvm_env-Eco-v3.zip").write_bytes(b"PK")
     assert X._finished(run, "Eco")
 
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 
-from agents.casadi_model import LAYOUT_INDEX, CasadiModel, params_hash
-from agents.optimal import (CACHE_DIR, FORMATS, RaceSpec, load_optimum, race_spec,
+from mvm_lab.casadi_model import LAYOUT_INDEX, CasadiModel, params_hash
+from mvm_lab.optimal import (CACHE_DIR, FORMATS, RaceSpec, load_optimum, race_spec,
                             replay, solve)
 from mvm_env import CarParams
 from mvm_env.physics import N_STATE, evaluate, pack
@@ -101,7 +101,7 @@ def test_race_spec_from_tasks_and_errors():
 def test_cached_optimum_replays_to_its_score(fmt):
     path = CACHE_DIR / f"optimal_{fmt}.json"
     if not path.exists():
-        pytest.fail(f"{path} missing: run python -m agents.optimal --format {fmt}")
+        pytest.fail(f"{path} missing: run python -m mvm_lab.optimal --format {fmt}")
     res = load_optimum(fmt)
     assert res["params_hash"] == params_hash(CarParams())
     spec = RaceSpec(**res["spec"])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mvm_env import CarParams
-from mvm_env.paper import (
+from mvm_lab.paper import (
     FIGURES,
     accel_brake,
     launch,
@@ -157,6 +157,6 @@ def test_missing_matplotlib_names_the_plot_extra(monkeypatch, tmp_path):
 
 
 def test_module_is_runnable():
-    r = subprocess.run([sys.executable, "-m", "mvm_env.paper", "--help"], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "mvm_lab.paper", "--help"], capture_output=True,
                        text=True, timeout=60, check=False)
     assert r.returncode == 0 and "--out" in r.stdout

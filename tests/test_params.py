@@ -1,4 +1,4 @@
-"""CarParams: defaults against shared/PARAMETERS.md, TOML files, and validation messages."""
+"""CarParams: defaults against docs/parameters.md, TOML files, and validation messages."""
 
 import math
 
@@ -12,7 +12,7 @@ I_GRID = (10, 25, 50, 75, 104, 150, 200, 250, 300, 400, 500)
 OMEGA_NOM = 2800 * 2 * math.pi / 60           # rad/s, nameplate speed
 
 
-# --- defaults = PARAMETERS.md ----------------------------------------------------------------
+# --- defaults = docs/parameters.md ----------------------------------------------------------------
 
 def test_default_scalars_match_parameters_md():
     p = CarParams()
@@ -55,7 +55,7 @@ def test_derived_values_match_parameters_md():
 
 def test_default_tables_match_parameters_md():
     m = CarParams().motor
-    n = len(I_GRID)           # PARAMETERS.md's knots; past 500 A the analytic forms continue
+    n = len(I_GRID)           # docs/parameters.md's knots; past 500 A the analytic forms continue
     assert m.L_sr.x[:n] == I_GRID and m.L_s.x[:n] == I_GRID and m.L_r.x[:n] == I_GRID
     assert m.L_sr.x[-1] >= 2000 and m.M_res.x[-1] >= 2000
     assert np.allclose(m.L_sr.y[:n], np.array([1.568, 1.556, 1.514, 1.451, 1.359, 1.196, 1.024,
@@ -112,7 +112,8 @@ def test_pacejka_curves_that_are_no_friction_curves_are_refused(changes, at):
 def test_model_forms_are_choices():
     assert CarParams().model.body == "whole_car" and CarParams().model.battery == "buck"
     assert CarParams.paper().model.body == "paper" and CarParams.paper().model.battery == "paper"
-    with pytest.raises(ParameterError, match=r"model\.body = 'IX': must be one of 'whole_car', 'paper'"):
+    with pytest.raises(ParameterError,
+                       match=r"model\.body = 'IX': must be one of 'whole_car', 'paper'"):
         CarParams().replace(body="IX")
     with pytest.raises(ParameterError, match=r"model\.battery = 1: must be one of"):
         CarParams().replace(battery=1)
@@ -305,6 +306,7 @@ def test_front_wheel_lift_under_acceleration_is_reported():
 
 def test_rear_wheel_lift_under_braking_is_reported():
     car = CarParams().replace(l_f=0.1)
-    with pytest.raises(PhysicsError, match=r"wheel lifts off .* at t = 5\.\d+\.\.5\.\d+ s .*F_nb = -\d+\.\d N"):
+    with pytest.raises(PhysicsError,
+                       match=r"wheel lifts off .* at t = 5\.\d+\.\.5\.\d+ s .*F_nb = -\d+\.\d N"):
         simulate(7.0, lambda t: 50.9 if t < 5 else 0.0, lambda t: 0.0 if t < 5 else 550.0,
                  params=car)

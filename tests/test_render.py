@@ -240,7 +240,7 @@ def test_record_video_records_a_race_episode(tmp_path):
 
     import mvm_env  # noqa: F401  (registers the ids)
 
-    env = gym.make("mvm_env/Sprint-v2", render_mode="rgb_array", config={"distance": 20.0})
+    env = gym.make("mvm_env/Sprint-v3", render_mode="rgb_array", config={"distance": 20.0})
     env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda e: True)
     env.reset(seed=0)
     steps, done = 0, False
@@ -255,3 +255,65 @@ def test_record_video_records_a_race_episode(tmp_path):
     frames = iio.imread(videos[0])
     assert frames.shape[0] == steps + 1 and frames.shape[3] == 3
     assert not np.array_equal(frames[1], frames[-1])      # the car moved on screen
+
+
+def test_text_renderer_rewrites_one_line_per_frame():
+    import io
+
+    from mvm_env.render import TextRenderer
+    out = io.StringIO()
+    r = TextRenderer(stream=out, realtime=None, V_max=50.9)   # drawing options are accepted
+    assert r.render(readout(t=1.0, x=12.3, v=5.0)) is None
+    assert r.render(readout(t=1.1, x=12.8, v=5.1, I=float("nan"))) is None
+    r.close()
+    r.close()                                    # idempotent
+    frames = out.getvalue().split("\r")[1:]
+    assert len(frames) == 2 and out.getvalue().endswith("\n")
+    assert "t 1.0 s" in frames[0] and "x 12.3 / 100 m" in frames[0] and "v 5.00 m/s" in frames[0]
+    assert "I n/a" in frames[1] and "Sprint" in frames[1]
+    assert len(frames[1].rstrip("\n")) >= len(frames[0])   # a shorter line blanks the old one
+    with pytest.raises(ValueError, match="E_batt_Wh"):
+        TextRenderer(stream=out).render({"t": 0.0, "x": 0.0})
+    with pytest.raises(RuntimeError, match="after close"):
+        r.render(readout())
+
+
+def test_human_renderer_without_display_is_text_and_imports_no_gui():
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")}
+    res = run_py("""
+import sys
+from mvm_env.render import TextRenderer, human_renderer
+r = human_renderer(realtime=None)
+assert isinstance(r, TextRenderer), r
+assert "pygame" not in sys.modules and "matplotlib" not in sys.modules
+""", env=env)
+    assert res.returncode == 0, res.stderr
+
+
+def test_human_renderer_with_display_but_no_gui_library_is_text():
+    blocked = "{'pygame', 'tkinter', '_tkinter', 'PyQt5', 'PyQt6', 'PySide2', 'PySide6', " \
+              "'gi', 'wx'}"
+    res = run_py(BLOCK.replace("BLOCKED", blocked) + """
+import warnings
+from mvm_env.render import TextRenderer, human_renderer
+with warnings.catch_warnings():
+    warnings.simplefilter("error")
+    r = human_renderer(realtime=None)
+assert isinstance(r, TextRenderer), r
+""", env=dict(os.environ, DISPLAY=":99"))
+    assert res.returncode == 0, res.stderr
+
+
+def test_env_human_mode_headless_prints_the_race(monkeypatch, capsys):
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(var, raising=False)
+    env = gym.make("mvm_env/Sprint-v3", render_mode="human", config={"distance": 2.0})
+    env.reset(seed=0)
+    env.unwrapped._renderer.realtime = None      # no waiting for wall-clock time in a test
+    done = False
+    while not done:
+        _, _, done, _, _ = env.step(np.array([1.0, -1.0], np.float32))
+    env.close()
+    out = capsys.readouterr().out
+    assert out.count("\r") >= 3 and " / 2 m" in out and out.endswith("\n")

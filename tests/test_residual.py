@@ -1,18 +1,31 @@
-"""Residual RL (agents.residual): a zero correction drives the base exactly; run folders
+"""Residual RL (mvm_lab.residual): a zero correction drives the base exactly; run folders
 rebuild base + agent from config.yml alone."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import yaml
 
 pytest.importorskip("stable_baselines3")   # the [train] extra; CI installs it
 
-from agents import sb3_factory as F   # noqa: E402
-from agents.baselines import get_baseline   # noqa: E402
-from agents.evaluation import rollout   # noqa: E402
-from agents.policy import FunctionPolicy, load_sb3_policy   # noqa: E402
-from agents.residual import ResidualPolicy, ResidualVecEnv, base_policy, residual_spec  # noqa: E402
-from agents.sb3_vec_env import make_sb3_vec_env   # noqa: E402
+from mvm_lab import sb3_factory as F   # noqa: E402
+from mvm_lab.baselines import get_baseline   # noqa: E402
+from mvm_lab.rollout import rollout   # noqa: E402
+from mvm_lab.policy import FunctionPolicy   # noqa: E402
+from mvm_lab.registry import load_sb3_policy   # noqa: E402
+from mvm_lab.residual import (ResidualPolicy, ResidualWrapper, base_policy,  # noqa: E402
+                              residual_spec)
+
+RESIDUAL = "mvm_lab.residual.ResidualWrapper"
+SHORT = {"distance": 20.0, "time_limit": 6.0}
+
+
+def _residual(base="full", scale=0.2, start=None):
+    """Overrides for a residual run (a 'full' base: nothing to tune for a short race)."""
+    hp = {"env_wrapper": [{RESIDUAL: {"base": base, "scale": scale}}], "callback": None}
+    if start is not None:
+        hp["callback"] = [{"mvm_lab.zoo.InitialAction": {"action": start, "exact": True}}]
+    return hp
 
 
 @pytest.fixture(autouse=True)
@@ -20,27 +33,52 @@ def _baseline_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("MVM_BASELINE_CACHE", str(tmp_path / "baseline_cache"))
 
 
-def _episode_return(venv, actions_fn):
-    obs = venv.reset()
+def _episode_return(env, action):
+    obs, _ = env.reset(seed=0)
     total = 0.0
     for _ in range(1000):
-        obs, r, done, info = venv.step(actions_fn(obs))
-        total += float(r[0])
-        if done[0]:
-            return total, info[0]
+        obs, r, term, trunc, info = env.step(action)
+        total += float(r)
+        if term or trunc:
+            return total, info
     raise AssertionError("episode did not end")
 
 
 def test_zero_correction_drives_the_base_exactly():
     base = get_baseline("traction", "Sprint", tune_missing=False)   # shipped tuning
     want = rollout(base, {"format": "Sprint"}, seeds=[0])
-    venv = ResidualVecEnv(make_sb3_vec_env("mvm_env/Sprint-v2", n_envs=1, seed=0), base, 0.2)
-    got, info = _episode_return(venv, lambda obs: np.zeros((1, 2), np.float32))
+    env = ResidualWrapper(gym.make("mvm_env/Sprint-v3"), base="traction", scale=0.2)
+    got, info = _episode_return(env, np.zeros(2, np.float32))
     assert got == pytest.approx(float(want["return"][0]), abs=1e-5)
     assert info["race"]["finished"]
+    assert env.residual_kwargs["base"] == "traction" and env.residual_kwargs["params"]
     # a non-zero correction changes the race: the wrapper really applies it
-    slower, _ = _episode_return(venv, lambda obs: np.array([[-1.0, 0.0]], np.float32))
+    slower, _ = _episode_return(env, np.array([-1.0, 0.0], np.float32))
     assert slower < got - 1e-3
+
+
+def test_wrapper_and_policy_give_the_same_actions():
+    """Training (ResidualWrapper) and evaluation (ResidualPolicy) drive the same car."""
+    seen = []
+
+    class Spy(gym.Wrapper):
+        def step(self, action):
+            seen.append(np.array(action))
+            return self.env.step(action)
+
+    env = ResidualWrapper(Spy(gym.make("mvm_env/Sprint-v3")), base="strong", scale=[0.2, 0.4])
+    kw = env.residual_kwargs
+    pol = ResidualPolicy(base_policy(kw, "Sprint"),
+                         FunctionPolicy(lambda o: np.tile([0.7, 0.3], (len(o), 1))), kw["scale"])
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        want = pol(obs)
+        obs, *_ = env.step(np.array([0.7, 0.3], np.float32))
+        np.testing.assert_array_equal(seen[-1], want)
+    # pinned parameters rebuild the same base without the cache
+    again = ResidualWrapper(gym.make("mvm_env/Sprint-v3"), **kw)
+    o = np.random.default_rng(0).uniform(0, 1, (3, 13))
+    np.testing.assert_array_equal(again.base(o), env.base(o))
 
 
 def test_residual_policy_adds_the_scaled_correction_and_clips():
@@ -74,38 +112,37 @@ def test_residual_spec_keeps_the_tuned_parameters():
 
 
 def test_residual_run_round_trip(tmp_path):
-    short = {"distance": 20.0, "time_limit": 6.0}
-    run = F.train("ppo", "Sprint", out=tmp_path, timesteps=64, config=short,
-                  overrides={"n_steps": 32, "batch_size": 32, "n_epochs": 1, "n_envs": 2,
-                             "eval_freq": 64, "checkpoint_freq": 64, "residual": "full",
-                             "residual_scale": 0.3, "initial_action": [0.0, 0.0]})
-    cfg = yaml.safe_load((run / "config.yml").read_text())
-    assert cfg["residual"] == {"base": "full", "params": {}, "scale": [0.3, 0.3]}
+    run = F.train("ppo", "Sprint", out=tmp_path, timesteps=64, config=SHORT, eval_freq=64,
+                  save_freq=64, overrides={"n_steps": 32, "batch_size": 32, "n_epochs": 1,
+                                           "n_envs": 2, **_residual("full", 0.3, [0.0, 0.0])})
+    hp = yaml.safe_load((run / "mvm_env-Sprint-v3" / "config.yml").read_text())
+    assert hp["env_wrapper"] == [{RESIDUAL: {"base": "full", "params": {},
+                                             "scale": [0.3, 0.3]}}]
+    assert F.read_config(run)["residual"] == {"base": "full", "params": {}, "scale": [0.3, 0.3]}
     pol = load_sb3_policy(run, which="final")
     assert isinstance(pol, ResidualPolicy) and pol.base.name == "full"
     obs = np.random.default_rng(0).uniform(0, 1, (4, 13)).astype(np.float32)
     want = np.clip(np.array([1.0, -1.0]) + 0.3 * pol.agent(obs), -1, 1)
     np.testing.assert_allclose(pol(obs), want, atol=1e-6)
-    # resume continues with the stored residual spec
+    # resume continues with the stored wrapper
     run2 = F.train("ppo", "Sprint", out=tmp_path, timesteps=128, resume=True)
     assert run2 == run
-    assert yaml.safe_load((run / "config.yml").read_text())["residual"] == cfg["residual"]
+    assert yaml.safe_load((run / "mvm_env-Sprint-v3" / "config.yml").read_text()) == hp
 
 
 def test_off_policy_evaluations_start_after_learning(tmp_path):
     """Before learning_starts a residual SAC drives the base itself: never its best model."""
-    short = {"distance": 20.0, "time_limit": 6.0}
-    run = F.train("sac", "Sprint", out=tmp_path, timesteps=160, config=short,
-                  overrides={"learning_starts": 96, "batch_size": 32, "buffer_size": 1000,
-                             "n_envs": 2, "eval_freq": 32, "checkpoint_freq": 64,
-                             "residual": "full"})
+    run = F.train("sac", "Sprint", out=tmp_path, timesteps=160, config=SHORT, eval_freq=32,
+                  save_freq=64, overrides={"learning_starts": 96, "batch_size": 32,
+                                           "buffer_size": 1000, "n_envs": 2,
+                                           **_residual("full")})
     ev = np.load(run / "evaluations.npz")
     assert len(ev["timesteps"]) >= 1 and ev["timesteps"].min() > 96
 
 
 def test_baseline_schedule_replays_to_the_baseline():
-    from agents.optimal import baseline_schedule
-    from agents.policy import ObsDecoder, SchedulePolicy
+    from mvm_lab.optimal import baseline_schedule
+    from mvm_lab.policy import ObsDecoder, SchedulePolicy
 
     V, M = baseline_schedule("Sprint")
     dec = ObsDecoder({"format": "Sprint"})
@@ -116,11 +153,11 @@ def test_baseline_schedule_replays_to_the_baseline():
 
 def test_ars_smoke_training_starts_at_the_base(tmp_path):
     """ARS (sb3-contrib): a residual run on the voltage only; zero policy = the base."""
-    short = {"distance": 20.0, "time_limit": 6.0}
-    run = F.train("ars", "Sprint", out=tmp_path, timesteps=300, config=short,
-                  overrides={"n_delta": 2, "n_top": 2, "eval_freq": 100,
-                             "checkpoint_freq": 100, "residual": "full"})
-    cfg = yaml.safe_load((run / "config.yml").read_text())
+    pytest.importorskip("sb3_contrib")
+    run = F.train("ars", "Sprint", out=tmp_path, timesteps=300, config=SHORT, eval_freq=100,
+                  save_freq=100, overrides={"n_delta": 2, "n_top": 2,
+                                            **_residual("full", [0.2, 0.0])})
+    cfg = F.read_config(run)
     assert cfg["algo"] == "ars" and cfg["residual"]["scale"] == [0.2, 0.0]
     model, _, _ = F.load_run(run, which="final")
     assert model.num_timesteps >= 300

@@ -36,16 +36,17 @@ def stop_short(base, x_stop):
 IDLE = const(0.0)
 FULL = const(V_MAX)
 
+# brake a1 = 0.2: 110 N*m, 0.4: 220 N*m (M_brake = max(a1, 0) M_brake_max, mvm_env.actions)
 CONTROLLERS = {
-    "Sprint": {"idle": IDLE, "full": FULL, "full+brake": const(V_MAX, -0.6),
-               "full+heavy brake": const(V_MAX, -0.2), "25 V": const(25.0),
+    "Sprint": {"idle": IDLE, "full": FULL, "full+brake": const(V_MAX, 0.2),
+               "full+heavy brake": const(V_MAX, 0.4), "25 V": const(25.0),
                "pulse-glide": pulse_glide(), "stop at 180 m": stop_short(FULL, 180.0)},
     "Eco": {"idle": IDLE, "full": FULL, "pulse-glide": pulse_glide(9.0, 6.0),
-            "pulse-glide+brake": pulse_glide(9.0, 6.0, -0.6), "12 V": const(12.0),
+            "pulse-glide+brake": pulse_glide(9.0, 6.0, 0.2), "12 V": const(12.0),
             "stop at 985 m": stop_short(pulse_glide(9.0, 6.0), 985.0)},
     "TimeTrial": {"idle": IDLE, "25 V": const(25.0), "40 V": const(40.0), "full": FULL,
-                  "full+brake": const(V_MAX, -0.6)},
-    "EnergyBudget": {"idle": IDLE, "full": FULL, "full+brake": const(V_MAX, -0.6),
+                  "full+brake": const(V_MAX, 0.2)},
+    "EnergyBudget": {"idle": IDLE, "full": FULL, "full+brake": const(V_MAX, 0.2),
                      "pulse-glide": pulse_glide(9.0, 6.0)},
 }
 
@@ -162,8 +163,8 @@ def test_ending_early_never_pays(results, fmt):
 
 
 def test_reward_parts_add_up_to_the_race_result(results):
-    for fmt, res in results.items():
-        for name, v in res.items():
+    for res in results.values():
+        for v in res.values():
             task, race = v["task"], v["race"]
             tot = {k: sum(p[k] for p in v["parts"]) for k in v["parts"][0]}
             w = task.weights

@@ -30,7 +30,8 @@ def whole_car_residuals(tel):
     m0, m_f, m_b = p.m0, 2 * p.front_wheels.m_f, 2 * p.rear_wheels.m_b
     m = m0 + m_f + m_b
     R, w, l_f, l_b, g = p.tyre.R, p.body.w, p.body.l_f, p.body.l_b, p.body.g
-    J_f, J_b, J_r, i12 = 2 * p.front_wheels.J_f, 2 * p.rear_wheels.J_b, p.motor.J_r, p.powertrain.i12
+    J_f, J_b = 2 * p.front_wheels.J_f, 2 * p.rear_wheels.J_b
+    J_r, i12 = p.motor.J_r, p.powertrain.i12
     g_t, g_n = g * tel.grade, g * np.sqrt(1 - tel.grade ** 2)
     a = tel.a + g_t
     force = m * tel.a - (tel.F_tb - tel.F_tf - tel.F_air - tel.F_cf - tel.F_cb - m * g_t)
@@ -177,5 +178,6 @@ def test_uphill_costs_what_it_lifts():
 
 def test_motor_beyond_its_friction_table_is_a_physics_error():
     car = CarParams().replace(M_res={"x": [0.0, 100.0], "y": [0.3, 0.5]})
-    with pytest.raises(PhysicsError, match=r"beyond the last knot of motor\.M_res.*omega_motor = 10\d\.\d"):
+    with pytest.raises(PhysicsError,
+                       match=r"beyond the last knot of motor\.M_res.*omega_motor = 10\d\.\d"):
         simulate(5.0, V_FULL, params=car)

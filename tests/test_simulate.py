@@ -1,4 +1,4 @@
-"""simulate(): the sanity figures of PARAMETERS.md, telemetry, CSV export, schedule checks."""
+"""simulate(): the sanity figures of docs/parameters.md, telemetry, CSV export, schedule checks."""
 
 import csv
 import math
@@ -17,7 +17,7 @@ FEW = 0.03          # "within a few percent" of an independent LSODA solution
 
 @pytest.fixture(scope="module")
 def launch60():
-    """The paper's model forms: PARAMETERS.md's sanity figures are of that model."""
+    """The paper's model forms: docs/parameters.md's sanity figures are of that model."""
     return simulate(60.0, V_FULL, control_dt=0.01, params=CarParams.paper())
 
 
@@ -25,7 +25,7 @@ def _at(tel, name, t):
     return float(np.interp(t, tel.t, getattr(tel, name)))
 
 
-# --- 4. sanity figures of PARAMETERS.md (full voltage, i12 = 8) ------------------------------
+# --- 4. sanity figures of docs/parameters.md (full voltage, i12 = 8) ------------------------------
 
 # Deterministic figures, pinned tightly (any change to the physics moves them); the step chosen
 # per control interval and DEFAULT_DT agree on them to < 2e-6:
@@ -75,7 +75,7 @@ def test_top_speed_distance_energy_in_60s(launch60):
 def test_rear_wheel_spin_at_launch(launch60):
     tel = launch60
     assert _at(tel, "slip_b", 0.05) == pytest.approx(0.9, abs=0.05)
-    # PARAMETERS.md: "below 0.05 by 1 s". We reach 0.052 at 1.00 s and < 0.05 at ~1.05 s, the
+    # docs/parameters.md: "below 0.05 by 1 s". We reach 0.052 at 1.00 s and < 0.05 at ~1.05 s, the
     # same ~2 % lag as v(1 s) = 16.7 km/h vs 17; held to the same few-percent tolerance.
     assert _at(tel, "slip_b", 1.0) < 0.05 * (1 + 2 * FEW)
     assert _at(tel, "slip_b", 1.1) < 0.05
@@ -87,7 +87,7 @@ def test_rear_wheel_spin_at_launch(launch60):
 
 
 def test_lower_gear_ratio_wins_short_sprint():
-    """PARAMETERS.md: a short sprint favours a lower ratio (~4)."""
+    """docs/parameters.md: a short sprint favours a lower ratio (~4)."""
     t100 = {i12: simulate(14.0, V_FULL, params=CarParams().replace(i12=i12),
                           control_dt=0.1).time_to(100.0) for i12 in (4.0, 8.0)}
     assert t100[4.0] < t100[8.0]
@@ -118,7 +118,9 @@ def test_record_dt_subsamples_the_same_run():
     """At a fixed step every record_dt samples one run; with the step chosen per control
     interval, record_dt >= control_dt does too, and a finer one (which rounds the step count
     up to a multiple of its samples) agrees to the integrator's accuracy."""
-    V = lambda t: V_FULL if t < 0.5 else 20.0
+    def V(t):
+        return V_FULL if t < 0.5 else 20.0
+
     for dt in (DEFAULT_DT, None):
         fine = simulate(1.0, V, control_dt=0.1, record_dt=0.01, dt=dt)
         base = simulate(1.0, V, control_dt=0.1, dt=dt)

@@ -13,16 +13,19 @@ from mvm_env.vector import MVMRaceVectorEnv
 
 
 def _policy(rng, n, steps):
-    """Random actions biased to full throttle so episodes end within a short test."""
+    """Random actions biased to full throttle so episodes end within a short test.
+
+    The random brakes are (u + 1) / 2, u ~ U(-1.3, 1.3): the torques v2's mapping gave u.
+    """
     a = rng.uniform(-1.3, 1.3, (steps, n, 2))
     a[..., 0] = np.where(rng.random((steps, n)) < 0.7, 1.0, a[..., 0])
-    a[..., 1] = np.where(rng.random((steps, n)) < 0.8, -1.0, a[..., 1])
+    a[..., 1] = np.where(rng.random((steps, n)) < 0.8, -1.0, (a[..., 1] + 1.0) / 2.0)
     return a.astype(np.float32)
 
 
 def _compare_single_vs_vector(config, max_steps, steps, seed):
     """Single gym.make env (TimeLimit) vs num_envs=1 vector env, through next-step autoreset."""
-    single = gym.make("mvm_env/Sprint-v2", config=config, max_episode_steps=max_steps)
+    single = gym.make("mvm_env/Sprint-v3", config=config, max_episode_steps=max_steps)
     vec = MVMRaceVectorEnv(1, config, race_format="Sprint", max_episode_steps=max_steps)
     actions = _policy(np.random.default_rng(seed), 1, steps)
     o1, i1 = single.reset(seed=seed)
@@ -88,7 +91,7 @@ def test_vector_matches_n_single_envs_and_parallel_kernel():
 
 
 def test_make_vec_uses_vector_entry_point_and_auto_parallel():
-    envs = gym.make_vec("mvm_env/Eco-v2", num_envs=3, config={"control_dt": 0.2})
+    envs = gym.make_vec("mvm_env/Eco-v3", num_envs=3, config={"control_dt": 0.2})
     assert isinstance(envs.unwrapped, MVMRaceVectorEnv)
     assert envs.unwrapped.max_episode_steps == 730     # fitted to the config (144 s / 0.2 s + 10)
     assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
@@ -151,11 +154,11 @@ def test_soak_random_actions_finite_all_formats():
 def test_sb3_adapter_matches_dummy_vec_env():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents.sb3_vec_env import MVMRaceSB3VecEnv
+    from mvm_lab.sb3_vec_env import MVMRaceSB3VecEnv
 
     n, steps = 3, 330
     cfg = {"randomize": True, "distance": 50.0}
-    dummy = DummyVecEnv([lambda: gym.make("mvm_env/Sprint-v2", config=cfg,
+    dummy = DummyVecEnv([lambda: gym.make("mvm_env/Sprint-v3", config=cfg,
                                           max_episode_steps=78) for _ in range(n)])
     ours = MVMRaceSB3VecEnv(n, cfg, race_format="Sprint", max_episode_steps=78)
     dummy.seed(21)
@@ -186,9 +189,9 @@ def test_sb3_adapter_matches_dummy_vec_env():
 def test_sb3_adapter_works_with_vec_wrappers():
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.sb3_vec_env import make_sb3_vec_env
+    from mvm_lab.sb3_vec_env import make_sb3_vec_env
 
-    venv = VecNormalize(make_sb3_vec_env("mvm_env:mvm_env/Eco-v2", n_envs=2, seed=0,
+    venv = VecNormalize(make_sb3_vec_env("mvm_env:mvm_env/Eco-v3", n_envs=2, seed=0,
                                          config={"control_dt": 0.5}))
     obs = venv.reset()
     assert obs.shape == (2, 13)

@@ -23,7 +23,8 @@ def _drop_stale_numba_cache():
     """numba's on-disk cache is keyed on each kernel's own file only, but the kernels inline
     functions from the other modules here: after an edit of any of them, drop the whole cache."""
     here = _Path(__file__).parent
-    digest = _hashlib.sha256(b"".join(f.read_bytes() for f in sorted(here.glob("*.py")))).hexdigest()
+    sources = b"".join(f.read_bytes() for f in sorted(here.glob("*.py")))
+    digest = _hashlib.sha256(sources).hexdigest()
     cache = here / "__pycache__"
     stamp = cache / "mvm_sources.sha256"
     try:
@@ -39,11 +40,13 @@ def _drop_stale_numba_cache():
 
 _drop_stale_numba_cache()
 
+# the kernels are imported after the stale cache is gone (numba reads it at import)
 from .integrate import (DEFAULT_DT, evaluate, rk4_advance, rk4_advance_batch,
                         rk4_advance_batch_parallel, rk4_period, rk4_period_batch,
                         rk4_period_batch_parallel, run_schedule)
 from .rk4 import rk4_step
-from .layout import N_OUT, N_PARAM, N_STATE, OUTPUT_NAMES, STATE_NAMES, pack
+from .layout import N_OUT, N_PARAM, N_STATE, OUTPUT_NAMES, STATE_NAMES
+from .pack import pack
 
 __all__ = ["DEFAULT_DT", "evaluate", "rk4_advance", "rk4_advance_batch",
            "rk4_advance_batch_parallel", "rk4_period", "rk4_period_batch",

@@ -1,12 +1,12 @@
 """The integrator's drivers: one control period (fixed step or a step chosen from the state),
 single-car and batch kernels over N cars, and a recording driver for ``simulate``.
 
-Per period, with the step chosen (``n_fixed = 0``; step_size.py): the period is integrated at
-T / n; it is redone on a finer step if a step's stage ratio leaves RK4's stability region,
-if the period's energy audit fails (audit.py: down to the smallest step H_MIN before it
-stands), or if it meets a fault (reported once the default step, or a finer one, confirms it). With an explicit step
-(``n_fixed > 0``) the period is integrated once at T / n_fixed, and a step beyond the
-stability limit at the period's start (F_STEP) or a failed audit (F_AUDIT) is a fault.
+Per period, with the step chosen (``n_fixed = 0``; step_size.py): the period is integrated at T / n;
+it is redone on a finer step if a step's stage ratio leaves RK4's stability region, if the period's
+energy audit fails (audit.py: down to the smallest step H_MIN before it stands), or if it meets a
+fault (reported once the default step, or a finer one, confirms it). With an explicit step
+(``n_fixed > 0``) the period is integrated once at T / n_fixed, and a step beyond the stability
+limit at the period's start (F_STEP) or a failed audit (F_AUDIT) is a fault.
 """
 
 import numpy as np
@@ -20,7 +20,7 @@ from .rk4 import rk4_step
 from .step_size import (H_MIN, M_SHADOW, STAB_LIMIT, damped_radius, error_ratio, refine,
                         stable_steps, stage_ratio)
 
-DEFAULT_DT = 2e-4   # [s] the explicit step's default: python -m mvm_env.study (physics v2) and
+DEFAULT_DT = 2e-4   # [s] the explicit step's default: python -m mvm_lab.study (physics v2) and
 # docs/physics.md; 2.9x below RK4's limit braking to rest at the front axle's v <= v_eps
 N_REDO = 6          # finer passes of one period before its fault stands (x4 each)
 
@@ -106,7 +106,7 @@ def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out)
     at_rest = y0[V_S] == 0.0 and y0[OMEGA_F] == 0.0 and y0[OMEGA_B] == 0.0 and y0[I_M] == 0.0
     n_acc = n_confirm * (4 if at_rest else 1)
     shadow = np.empty(N_STATE)
-    for attempt in range(N_REDO + 8):
+    for _attempt in range(N_REDO + 8):
         n = min(g * ((n + g - 1) // g), n_max)
         h = T / n
         # the first 1 + M_SHADOW steps, and a shadow run whose first step is two halves

@@ -39,8 +39,8 @@ def dynamic_inductance(I, tab):
 def current_rate(V, I, omega_motor, R_total, L_sr, L_d):
     """dI/dt from XII: V - R I - (L_s + L_r) dI/dt - L_sr omega I = 0.
 
-    L_d = L_s + L_r. The chopper cannot reverse the current (a series motor cannot regenerate): at I <= 0 the
-    current can only rise.
+    L_d = L_s + L_r. The chopper cannot reverse the current (a series motor cannot regenerate):
+    at I <= 0 the current can only rise.
     """
     dI = (V - R_total * I - L_sr * omega_motor * I) / L_d
     if I <= 0.0 and dI < 0.0:

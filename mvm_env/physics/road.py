@@ -1,6 +1,6 @@
 """The road under the car: grade = dz/ds = sin(theta) and |kappa| at the driven distance x.
 
-Both are tabulated by ``layout.pack`` on the track's uniform grid (T_ROAD) and interpolated
+Both are tabulated by ``pack.pack`` on the track's uniform grid (T_ROAD) and interpolated
 linearly; a closed lap wraps x modulo its length. A car with no road (or a flat one) has
 P_ROAD_N = 0 and gets exactly (0, 0): the flat model, with no arithmetic on it.
 """

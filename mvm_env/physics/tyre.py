@@ -4,7 +4,8 @@ slip is a fraction (the paper writes it in %, the coefficients of Figure 6 take 
 and lies in [-1, 1]. The kernels evaluate Pacejka from a C1 cubic Hermite table of the exact
 curve (the curve is odd in s: TYRE_KNOTS knots on [0, 1], values and exact slopes, built by
 ``pack``): three libm calls per tyre are most of the cost of a right-hand side, and the
-table's error in mu is below 1e-9. ``pack(params, exact_tyre=True)`` makes the kernels use the formula itself.
+table's error in mu is below 1e-9. ``pack(params, exact_tyre=True)`` makes the kernels use
+the formula itself.
 """
 
 import math

@@ -1,0 +1,235 @@
+"""The env configuration: a frozen dataclass, each option defined once (default, unit, rule, doc).
+
+    >>> cfg = EnvConfig.from_dict({"format": "Eco", "control_dt": 0.05})
+    >>> cfg.control_dt, cfg.to_dict()["format"]
+    (0.05, 'Eco')
+
+Fields are declared with the car parameters' helper (``mvm_env.params``: unit, rule and doc in
+the field's metadata, numeric rules as ``params.Range``), so a value is checked and an error is
+worded the way a car parameter's is: the key, the value and what is allowed. ``config=`` dicts
+(gym.make, reset options) go through ``EnvConfig.from_dict``, which rejects unknown keys with a
+did-you-mean. ``config_table()`` renders the table in the MVMRaceEnv docstring (a test keeps
+them equal). Rules that need the car (randomisation extremes) or the task (the time limit is a
+whole number of control steps) are checked when ``mvm_env.fleet.resolve_config`` resolves it.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from .params import CarParams, ParameterError, Range, _check_scalar, _f
+from .physics.step_size import H_MIN
+from .tasks import FORMATS, RaceFormat, RewardWeights
+
+__all__ = ["EnvConfig", "RANDOMIZE_FIELDS", "RANDOMIZE_RANGES", "car_params", "config_table",
+           "default_config", "unknown_key"]
+
+#: Domain randomisation: uniform ranges drawn at every reset, in this order.
+RANDOMIZE_RANGES = {
+    "m_driver": (60.0, 90.0),       # [kg] driver mass (default 75)
+    "c1": (0.75, 1.0),              # [-] Pacejka peak friction (default 0.9): wet to grippy
+    "roll_scale": (0.8, 1.25),      # [-] multiplier on the rolling resistance table
+    "v_wind": (-3.0, 3.0),          # [m/s] head (> 0) or tail (< 0) wind
+    "V_batt_factor": (0.94, 1.02),  # [-] battery EMF as a fraction of the car's V_batt
+}
+#: randomised name -> the CarParams field it sets
+RANDOMIZE_FIELDS = {"m_driver": "m_driver", "c1": "c1", "roll_scale": "roll_scale",
+                    "v_wind": "v_wind", "V_batt_factor": "V_batt"}
+_POSITIVE = Range(0.0, math.inf, lo_open=True)
+_WEIGHTS = tuple(f.name for f in fields(RewardWeights))
+
+
+def _opt(default, unit, rule, doc, none=None):
+    """A config field: params' field helper plus "none", what None means (None: not allowed)."""
+    f = _f(default, unit, "config", rule, doc)
+    return field(default=f.default, metadata={**f.metadata, "none": none})
+
+
+def unknown_key(what, key, valid) -> str:
+    """The message for an unknown key, with a did-you-mean and the valid keys."""
+    close = difflib.get_close_matches(str(key), list(valid), n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"{what}: unknown key {key!r}{hint} (valid: {', '.join(valid)})"
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The configuration of MVMRaceEnv and its vector adapters (see ``config_table()``).
+
+    Validated on construction (also by ``dataclasses.replace``); dicts are accepted for
+    randomize_ranges and reward_weights and kept as tuples of pairs, so the config is
+    immutable. ``to_dict()`` gives the plain dict that ``env.config`` shows.
+    """
+
+    format: str = _opt("Sprint", "-", tuple(FORMATS), "race format (or a RaceFormat)")
+    control_dt: float = _opt(0.1, "s", Range(0.0, 10.0, lo_open=True),
+                             "an action is held this long")
+    physics_dt: float | None = _opt(None, "s", Range(H_MIN, 10.0), "fixed RK4 step",
+                                    none="chosen per step")
+    car: object = _opt(None, "-", "car", "CarParams or a TOML car file", none="the default car")
+    randomize: bool = _opt(False, "-", "bool", "draw a car from randomize_ranges at reset")
+    randomize_ranges: tuple = _opt(tuple(RANDOMIZE_RANGES.items()), "-", "ranges",
+                                   "uniform; None: fixed")
+    reward_weights: tuple = _opt((), "-", "weights", "overrides of the format's weights")
+    distance: float | None = _opt(None, "m", _POSITIVE, "goal distance", none="the format's")
+    time_limit: float | None = _opt(None, "s", _POSITIVE, "race time limit", none="the format's")
+    energy_budget_Wh: float | None = _opt(None, "Wh", _POSITIVE, "battery energy budget",
+                                          none="the format's")
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, _check(f, getattr(self, f.name)))
+        if self.physics_dt is not None and self.physics_dt > self.control_dt:
+            raise ValueError(f"config['physics_dt'] = {self.physics_dt} s: must be None (a step "
+                             f"chosen per control step) or in [{H_MIN}, control_dt = "
+                             f"{self.control_dt}] s")
+
+    @classmethod
+    def from_dict(cls, config: dict | EnvConfig | None = None,
+                  race_format: str | None = None) -> EnvConfig:
+        """A (partial) config dict over the defaults; race_format: the default format.
+
+        An EnvConfig is returned as it is (its format wins over race_format).
+        """
+        if isinstance(config, EnvConfig):
+            return config
+        values = {} if race_format is None else {"format": race_format}
+        if config is not None:
+            if not isinstance(config, dict):
+                raise ValueError(f"config = {config!r}: must be a dict (see default_config())")
+            names = [f.name for f in fields(cls)]
+            for key in config:
+                if key not in names:
+                    raise ValueError(unknown_key("config", key, names))
+            values.update(config)
+        return cls(**values)
+
+    def to_dict(self) -> dict:
+        """A fresh dict of every key (randomize_ranges and reward_weights as dicts)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["randomize_ranges"] = dict(self.randomize_ranges)
+        out["reward_weights"] = dict(self.reward_weights)
+        return out
+
+    def replace(self, **changes) -> EnvConfig:
+        return replace(self, **changes)
+
+
+def default_config() -> dict:
+    """A fresh dict of every configuration key with its default (see ``config_table()``)."""
+    return EnvConfig().to_dict()
+
+
+def car_params(car) -> CarParams:
+    """config["car"] -> CarParams: a CarParams, a path to a TOML car file, or None (default)."""
+    if car is None:
+        return CarParams()
+    if isinstance(car, CarParams):
+        return car
+    if isinstance(car, (str, Path)):
+        return CarParams.from_toml(car)
+    raise ValueError(f"config['car'] = {car!r}: must be a CarParams, a path to a TOML car "
+                     "file, or None (the default car)")
+
+
+# --- the rules ---------------------------------------------------------------------------------
+def _check(f, value):
+    """The field's value checked and normalised (floats, bools, tuples of pairs)."""
+    meta, path = f.metadata, f"config[{f.name!r}]"
+    rule, none = meta["rule"], meta["none"]
+    if value is None and none is not None:
+        return None
+    if isinstance(rule, Range):
+        try:
+            return _check_scalar(path, value, meta)
+        except ParameterError as e:   # a config error is a ValueError, not a car's
+            raise ValueError(str(e) + (f"; or None ({none})" if none else "")) from None
+    if isinstance(rule, tuple):   # choices: the format names
+        if isinstance(value, RaceFormat) or value in rule:
+            return value
+        close = difflib.get_close_matches(str(value), rule, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        raise ValueError(f"{path} = {value!r}: unknown race format{hint} (valid: "
+                         f"{', '.join(rule)})")
+    if rule == "bool":
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"{path} = {value!r}: must be True or False")
+        return bool(value)
+    if rule == "car":
+        if not isinstance(value, (CarParams, str, Path)):
+            car_params(value)   # raises, naming what is allowed
+        return value
+    if rule == "ranges":
+        return _ranges(path, value)
+    if rule == "weights":
+        return _weights(path, value)
+    raise AssertionError(f"no rule {rule!r}")   # pragma: no cover - a field without a rule
+
+
+def _ranges(path, value) -> tuple:
+    """name -> (low, high) or None, merged over RANDOMIZE_RANGES."""
+    if isinstance(value, tuple):
+        value = dict(value)
+    if not isinstance(value, dict):
+        raise ValueError(f"{path} = {value!r}: must be a dict name -> (low, high) over "
+                         f"{', '.join(RANDOMIZE_RANGES)}")
+    merged = dict(RANDOMIZE_RANGES)
+    for key, r in value.items():
+        if key not in RANDOMIZE_RANGES:
+            raise ValueError(unknown_key(path, key, list(RANDOMIZE_RANGES)))
+        merged[key] = r
+    out = []
+    for key, r in merged.items():
+        if r is not None:
+            try:
+                lo, hi = (float(v) for v in r)
+            except (TypeError, ValueError):
+                raise ValueError(f"{path}[{key!r}] = {r!r}: must be (low, high) or None") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"{path}[{key!r}] = {r!r}: must be finite with low <= high")
+            r = (lo, hi)
+        out.append((key, r))
+    return tuple(out)
+
+
+def _weights(path, value) -> tuple:
+    """Overrides of RewardWeights (checked by it: known parts, finite, >= 0)."""
+    if isinstance(value, tuple):
+        value = dict(value)
+    if not isinstance(value, dict):
+        raise ValueError(f"{path} = {value!r}: must be a dict over {', '.join(_WEIGHTS)}")
+    RewardWeights().replace(**value)
+    return tuple(value.items())
+
+
+# --- the docstring table -------------------------------------------------------------------------
+_ALLOWED = {"bool": "True, False", "car": "CarParams, path", "ranges": "name -> (lo, hi) or None",
+            "weights": "part -> >= 0"}
+
+
+def _allowed(meta) -> str:
+    rule, unit = meta["rule"], meta["unit"]
+    if isinstance(rule, Range):
+        text = str(rule) + ("" if unit == "-" else f" {unit}")
+    else:
+        text = _ALLOWED.get(rule) or ", ".join(rule)
+    return text + (", None" if meta["none"] else "")
+
+
+def config_table() -> str:
+    """The config keys as a Markdown table: key, default, allowed values (with unit), meaning."""
+    rows = [("Key", "Default", "Allowed", "Meaning")]
+    for f in fields(EnvConfig):
+        meta = f.metadata
+        default = {"randomize_ranges": "RANDOMIZE_RANGES", "reward_weights": "{}"}.get(
+            f.name, repr(f.default))
+        meaning = meta["doc"] + (f" (None: {meta['none']})" if meta["none"] else "")
+        rows.append((f.name, default, _allowed(meta), meaning))
+    lines = ["| " + " | ".join(r) + " |" for r in rows]
+    lines.insert(1, "|" + "|".join("-" * (len(c) + 2) for c in rows[0]) + "|")
+    return "\n".join(lines)

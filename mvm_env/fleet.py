@@ -1,0 +1,336 @@
+"""The N-car core behind every env adapter; the contract for vector adapters.
+
+``MVMRaceEnv`` (one car), ``MVMRaceVectorEnv`` (Gymnasium's VectorEnv) and the SB3 VecEnv in
+``mvm_lab.sb3_vec_env`` are thin adapters over the pieces here, so all of them run the same
+physics, rewards and episode ends bit for bit:
+
+* ``resolve_config(config, race_format) -> Setup``: a config (dict or ``EnvConfig``) resolved
+  against the car, the race task and the RK4 step; immutable, shared by all cars.
+* ``Cars(n, setup, kernel)``: n cars' state (``Y``), race state (``R``), packed parameters
+  (``P``). A step: write actions (n, 2) into ``cars.A``, call ``cars.step(batch)``, read
+  ``cars.obs`` (float32), ``cars.reward``, ``cars.term`` (race over: finished, time limit or
+  crash) and per car ``info(j)``, ``race(j)`` (after term), ``readout(j)`` (for a renderer).
+  ``reset_row(j, rng)`` restarts car j (a new randomised car when the config says so);
+  ``reset_info(j)`` is its reset info. ``set_setup(setup)`` switches the config.
+* ``kernel_for(parallel, n)``: "batch" or "parallel" (numba prange, n >= PARALLEL_MIN_ENVS).
+* ``reset_config(adapter, options)``: reset(options={"config": {...}}) for an adapter that
+  keeps ``_setup``, ``_cars`` and ``metadata``.
+* ``make_renderer(render_mode, setup)`` and ``render_modes(declared, render_mode)``.
+* ``Configured``: the ``config`` / ``task`` properties of an adapter holding ``_setup``.
+
+The adapter owns the rest: its API's autoreset convention, step counters and truncation,
+seeding (one ``np.random.Generator`` per car for ``reset_row``) and the info layout.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium.error import ResetNeeded as _GymResetNeeded
+
+from . import tasks
+from .actions import ACTION_NAMES
+from .config import RANDOMIZE_FIELDS, EnvConfig, car_params, unknown_key
+from .params import CarParams, ParameterError
+from .physics import N_STATE, pack, rk4_period, rk4_period_batch, rk4_period_batch_parallel
+from .physics import layout as L
+from .tasks import N_OBS, N_RACE, R_CUT, R_E, R_K, R_M, R_PARTS, R_T, R_V, R_VS, R_X, WH
+
+__all__ = ["PARALLEL_MIN_ENVS", "Cars", "Configured", "ResetNeeded", "Setup", "kernel_for",
+           "make_renderer", "render_modes", "reset_config", "resolve_config"]
+
+#: With this many cars or more the batch is spread over the cores (numba prange) by default.
+PARALLEL_MIN_ENVS = 64
+
+
+class ResetNeeded(_GymResetNeeded, RuntimeError):
+    """step() was called before reset() or after the episode ended."""
+
+
+@dataclass(frozen=True)
+class Setup:
+    """A validated config resolved against the car and the physics step."""
+
+    config: EnvConfig
+    format_name: str
+    task: tasks.Task
+    params: CarParams      # the nominal car
+    p: np.ndarray          # its packed parameters
+    tab: np.ndarray
+    control_dt: float      # [s]
+    dt: float | None       # [s] explicit RK4 step actually used (divides control_dt), or None
+    n_fixed: int           # its RK4 steps per control step; 0: the step is chosen per step
+    budget_parts: tuple    # ((T [s], n_fixed), ...): a control step near the energy budget,
+                           #   cut into 100 parts with a cut-out check before each
+    ranges: tuple          # ((name, low, high), ...) drawn at reset if randomize
+    max_episode_steps: int  # default truncation: a little above the race time limit
+
+    def draw_params(self, rng: np.random.Generator) -> CarParams:
+        changes = {}
+        for name, lo, hi in self.ranges:
+            value = float(rng.uniform(lo, hi))
+            if name == "V_batt_factor":
+                value *= self.params.battery.V_batt
+            changes[RANDOMIZE_FIELDS[name]] = value
+        return self.params.replace(**changes)
+
+
+def resolve_config(config: dict | EnvConfig | None = None,
+                   race_format: str | None = None) -> Setup:
+    """Validate a (partial) config over the defaults (``EnvConfig.from_dict``) and resolve it.
+
+    Unknown keys and bad values raise a ValueError naming the key, the value and what is
+    allowed; so do randomisation extremes that give an invalid car.
+    """
+    cfg = EnvConfig.from_dict(config, race_format)
+    fmt = tasks.get_format(cfg.format)
+    cdt = cfg.control_dt
+    if cfg.physics_dt is None:
+        dt, n_fixed = None, 0
+        budget_parts = ((cdt / 100, 0),) * 100
+    else:
+        n_fixed = max(1, math.ceil(cdt / cfg.physics_dt - 1e-9))
+        dt = cdt / n_fixed
+        k, m = divmod(n_fixed, 100)
+        parts = [k + 1] * m + [k] * (100 - m) if k else [1] * n_fixed
+        budget_parts = tuple((n * dt, n) for n in parts if n)
+
+    params = car_params(cfg.car)
+    ranges = tuple((key, *r) for key, r in cfg.randomize_ranges if r is not None)
+    ranges = ranges if cfg.randomize else ()
+    V_max_bound = params.battery.V_batt
+    for key, lo, hi in ranges:   # check the extremes now rather than at some later reset
+        for v in (lo, hi):
+            value = v * params.battery.V_batt if key == "V_batt_factor" else v
+            try:
+                params.replace(**{RANDOMIZE_FIELDS[key]: value})
+            except ParameterError as e:
+                raise ValueError(f"config['randomize_ranges'][{key!r}] = {(lo, hi)}: the "
+                                 f"extreme {v} gives an invalid car ({e})") from None
+        if key == "V_batt_factor":
+            V_max_bound = max(V_max_bound, hi * params.battery.V_batt)
+
+    p, tab = pack(params)
+    task = tasks.compile_task(fmt, p, control_dt=cdt, V_max_bound=V_max_bound,
+                              distance=cfg.distance, time_limit=cfg.time_limit,
+                              energy_budget_Wh=cfg.energy_budget_Wh,
+                              weights=dict(cfg.reward_weights))
+    return Setup(cfg, fmt.name, task, params, p, tab, cdt, dt, n_fixed, budget_parts,
+                 ranges, task.n_limit + 10)
+
+
+class Cars:
+    """N cars of one config: state, parameters, race state and the step through the kernels."""
+
+    def __init__(self, n: int, setup: Setup, kernel: str = "batch"):
+        self.n = n
+        self.kernel = kernel   # "single" (rk4_period, n == 1), "batch" or "parallel"
+        self.Y = np.zeros((n, N_STATE))
+        self.R = np.zeros((n, N_RACE))
+        self.A = np.zeros((n, 2))
+        self.V = np.zeros(n)
+        self.M = np.zeros(n)
+        self.obs = np.zeros((n, N_OBS), dtype=np.float32)
+        self.reward = np.zeros(n)
+        self.term = np.zeros(n, dtype=np.bool_)
+        self.n_used = np.zeros(n, dtype=np.int64)   # RK4 steps of each car's last control step
+        self.set_setup(setup)
+
+    def set_setup(self, setup: Setup):
+        self.setup = setup
+        self.tab = setup.tab
+        self.task = setup.task.vector
+        self.P = np.tile(setup.p, (self.n, 1))
+        self.cars = [setup.params] * self.n
+        self._y0, self._p0 = self.Y[0], self.P[0]
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._y0, self._p0 = self.Y[0], self.P[0]   # views again into the unpickled arrays
+
+    def reset_row(self, j: int, rng: np.random.Generator) -> None:
+        s = self.setup
+        if s.ranges:
+            car = s.draw_params(rng)
+            self.P[j] = pack(car)[0]
+            self.cars[j] = car
+        else:
+            self.P[j] = s.p
+            self.cars[j] = s.params
+        self.Y[j] = 0.0                # standing start from exact rest
+        self.R[j] = 0.0
+        sl = slice(j, j + 1)
+        tasks.observe(self.Y[sl], self.P[sl], self.task, self.R[sl], self.obs[sl])
+
+    def randomized(self, j: int) -> dict:
+        car = self.cars[j]
+        vals = {"m_driver": car.body.m_driver, "c1": car.tyre.c1,
+                "roll_scale": car.tyre.roll_scale, "v_wind": car.air.v_wind,
+                "V_batt_factor": car.battery.V_batt / self.setup.params.battery.V_batt}
+        return {name: vals[name] for name, _, _ in self.setup.ranges}
+
+    def _advance(self, T: float, n_fixed: int) -> None:
+        """Every car over T [s]: n_fixed steps of T / n_fixed, or (0) the step per period."""
+        s = self.setup
+        if self.kernel == "single":
+            self.n_used[0] += rk4_period(self._y0, self.V[0], self.M[0], self._p0, self.tab, T,
+                                         n_fixed)
+            return
+        n_used = np.zeros(self.n, dtype=np.int64)
+        kernel = rk4_period_batch_parallel if self.kernel == "parallel" else rk4_period_batch
+        kernel(self.Y, self.V, self.M, self.P, s.tab, T, n_fixed, n_used)
+        self.n_used += n_used
+
+    def step(self, batch: bool) -> None:
+        """Advance every car by one control step with the actions in self.A.
+
+        A car that crashes (tasks: a fault in layout.RACE_FAULTS) ends its race as a DNF; any
+        other fault raises PhysicsError naming the car, the time and the likely cause.
+        """
+        code = tasks.apply_actions(self.A, self.Y, self.P, self.task, self.R, self.V, self.M)
+        if code >= 0:
+            j, c = divmod(code, 2)
+            where = f"actions[{j}, {c}]" if batch else f"action[{c}]"
+            raise ValueError(f"{where} ({ACTION_NAMES[c]}) = {self.A[j, c]}: must be finite "
+                             "(the Box is [-1, 1]; finite out-of-range values are clipped)")
+        s = self.setup
+        self.n_used[:] = 0
+        if code == -2:   # a budget may run out inside this step: check it 100 times in it
+            for T, n in s.budget_parts:
+                tasks.cut_supply(self.Y, self.task, self.R, self.V)
+                self._advance(T, n)
+        else:
+            self._advance(s.control_dt, s.n_fixed)
+        faults = self.Y[:, L.FAULT]
+        if faults.any():
+            bad = (faults != 0.0) & ~np.isin(faults, L.RACE_FAULTS)
+            if bad.any():
+                from .simulate import PhysicsError, fault_message
+
+                j = int(np.argmax(bad))
+                who = f"car {j} of the vector env" if batch else "the car"
+                t0 = self.R[j, tasks.R_K] * s.control_dt
+                raise PhysicsError(fault_message(faults[j], t0, self.Y[j], who,
+                                                 span=s.control_dt))
+        tasks.finish_step(self.Y, self.P, self.task, self.R, self.obs, self.reward, self.term)
+
+    def info(self, j: int) -> dict:
+        """info of car j after a step (physical values; the reward parts)."""
+        r = self.R[j].tolist()
+        return {"V": r[R_V], "M_brake": r[R_M], "t": r[R_T], "x": r[R_X], "v": r[R_VS],
+                "E_batt": r[R_E], "battery_cut": r[R_CUT] > 0.5,
+                "rewards": {"progress": r[R_PARTS], "time": r[R_PARTS + 1],
+                            "energy": r[R_PARTS + 2], "finish": r[R_PARTS + 3],
+                            "dnf": r[R_PARTS + 4]}}
+
+    def reset_info(self, j: int) -> dict:
+        info = {"V": 0.0, "M_brake": 0.0, "t": 0.0, "x": 0.0, "v": 0.0, "E_batt": 0.0,
+                "battery_cut": False}
+        if self.setup.ranges:
+            info["car"] = self.randomized(j)
+        return info
+
+    def race(self, j: int) -> dict:
+        return tasks.race_result(self.R[j], self.setup.format_name)
+
+    def readout(self, j: int) -> dict:
+        """What the Renderer draws."""
+        y, r, car, t = self.Y[j], self.R[j], self.cars[j], self.setup.task
+        return {"t": float(r[R_K] * t.vector[tasks.K_CDT]), "x": float(y[L.X]),
+                "v": float(y[L.V_S]), "I": float(y[L.I_M]), "V": float(r[R_V]),
+                "M_brake": float(r[R_M]), "E_batt_Wh": float(y[L.E_BATT]) / WH,
+                "distance_goal": t.distance, "time_limit": t.time_limit,
+                "format": self.setup.format_name, "omega_b": float(y[L.OMEGA_B]),
+                "slip_b": float(self.obs[j, 7]), "V_max": car.battery.V_batt,
+                "M_brake_max": car.brakes.M_brake_max}
+
+
+def kernel_for(parallel, n: int) -> str:
+    """The batch kernel for n cars: parallel True / False / "auto" (parallel for n >= 64)."""
+    if parallel == "auto":
+        return "parallel" if n >= PARALLEL_MIN_ENVS else "batch"
+    if parallel is True:
+        return "parallel"
+    if parallel is False:
+        return "batch"
+    raise ValueError(f"parallel = {parallel!r}: must be True, False or 'auto' (parallel for "
+                     f"num_envs >= {PARALLEL_MIN_ENVS})")
+
+
+def reset_config(env, options) -> bool:
+    """Apply reset(options={"config": {...}}) to an adapter; True if the config changed.
+
+    The adapter keeps ``_setup``, ``_cars`` and ``metadata``; the change applies to all its
+    cars (they share one batch) and to later episodes.
+    """
+    if not options:
+        return False
+    extra = set(options) - {"config"}
+    if extra:
+        raise ValueError(unknown_key("reset options", sorted(extra)[0], ["config"]))
+    new = options.get("config")
+    if not new:
+        return False
+    if not isinstance(new, dict):
+        raise ValueError(f"options['config'] = {new!r}: must be a dict of config "
+                         "changes (see default_config())")
+    env._setup = resolve_config({**env._setup.config.to_dict(), **new})
+    env._cars.set_setup(env._setup)
+    env.metadata = dict(env.metadata, render_fps=1.0 / env._setup.control_dt)
+    return True
+
+
+@functools.cache
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):   # blocked by an import hook, or a broken install
+        return False
+
+
+def render_modes(declared, render_mode=None) -> list:
+    """The declared render modes an instance can serve, for its ``metadata``.
+
+    "rgb_array" needs matplotlib: without it the mode is not offered (so check_env, which
+    tries every mode, passes in a bare install), unless it is the one asked for, whose
+    render() then names the extra to install. "human" always works (a window or text).
+    """
+    return [m for m in declared
+            if m != "rgb_array" or m == render_mode or _installed("matplotlib")]
+
+
+def make_renderer(render_mode, setup: Setup):
+    """A renderer of the setup's car: "rgb_array" frames, or "human" (window or text line)."""
+    from .render import Renderer, human_renderer
+
+    car = setup.params
+    kw = dict(V_max=car.battery.V_batt, M_brake_max=car.brakes.M_brake_max, R=car.tyre.R)
+    if render_mode == "human":
+        return human_renderer(**kw)
+    try:
+        return Renderer(render_mode, **kw)
+    except ImportError as e:
+        raise ImportError(f"render_mode={render_mode!r} needs matplotlib, which is not "
+                          "installed: pip install 'mvm-env[render]'") from e
+
+
+class Configured:
+    """The resolved configuration of an adapter (``self._setup``)."""
+
+    @property
+    def config(self) -> dict:
+        """The resolved configuration as a dict (a copy)."""
+        return self._setup.config.to_dict()
+
+    @property
+    def env_config(self) -> EnvConfig:
+        """The resolved configuration (frozen)."""
+        return self._setup.config
+
+    @property
+    def task(self) -> tasks.Task:
+        return self._setup.task

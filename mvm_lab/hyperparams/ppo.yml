@@ -1,0 +1,52 @@
+# PPO hyperparameters per env id, in RL Baselines3 Zoo's format: `python -m rl_zoo3.train
+# --algo ppo --env mvm_env/Sprint-v3 --gym-packages mvm_env -conf mvm_lab/hyperparams/ppo.yml`
+# runs this file unmodified, and so does `python train.py --algo ppo` (mvm_lab.sb3_factory).
+#
+# Residual RL (mvm_lab.residual.ResidualWrapper, an env_wrapper): the agent learns a
+# correction of at most 0.2 action units of voltage (5 V) and 0.02 of brake on top of the
+# format's strong tuned baseline. The InitialAction callback starts it at no voltage
+# correction and the brake correction at -1 (weights zeroed: exactly that for every
+# observation), so the car drives exactly the base. Exploration noise std 0.01
+# (log_std_init -4.6; 0.05 V): noise costs in proportion to its size, since the optimum
+# drives at full voltage, on the bound, most of the race (benchmarks/rl_sensitivity.py).
+# gamma ~ 1 - 1/(race steps): 0.99 would discount the finish bonus of a 600-1440-step race
+# to nothing. Plain RL: drop env_wrapper and callback (docs/results.md, "Default PPO").
+default: &ppo_default
+  n_envs: 16
+  n_timesteps: !!float 2e5
+  policy: MlpPolicy
+  env_wrapper:
+    - mvm_lab.residual.ResidualWrapper: {base: strong, scale: [0.2, 0.02]}
+  callback:
+    - mvm_lab.zoo.InitialAction: {action: [0.0, -1.0], exact: true}
+  normalize: "dict(norm_obs=True, norm_reward=True)"
+  n_steps: 128
+  batch_size: 512
+  n_epochs: 10
+  gamma: 0.999
+  gae_lambda: 0.9
+  learning_rate: !!float 1e-4
+  ent_coef: 0.0
+  clip_range: 0.2
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-4.6, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+
+mvm_env/Sprint-v3:
+  <<: *ppo_default
+
+mvm_env/TimeTrial-v3:
+  <<: *ppo_default
+  n_timesteps: !!float 3e5
+  n_steps: 256
+
+mvm_env/EnergyBudget-v3:
+  <<: *ppo_default
+  n_timesteps: !!float 3e5
+  n_steps: 256
+  gamma: 0.9995
+
+mvm_env/Eco-v3:
+  <<: *ppo_default
+  n_timesteps: !!float 3e5
+  n_steps: 256
+  gamma: 0.9995

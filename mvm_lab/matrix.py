@@ -1,0 +1,152 @@
+"""The RL results of docs/results.md: train every (algorithm, format, seed); a table per format.
+
+    python -m mvm_lab.matrix                            # PPO, SAC, ARS; 4 formats; seeds 0-2
+    python -m mvm_lab.matrix --algos ppo --formats Sprint --seeds 0 1 2 --jobs 2
+    python -m mvm_lab.matrix --address auto             # on a Ray cluster (docs/agents.md)
+    python -m mvm_lab.matrix --serial                   # one training after another, no Ray
+    python -m mvm_lab.matrix --table-only                     # re-evaluate existing runs
+
+The trainings are trials of mvm_lab.sweep (``python -m mvm_lab.sweep --matrix`` is the same
+command): on a local Ray with ``--jobs`` CPUs by default, or the cluster at ``--address``;
+without Ray installed, ``--jobs`` subprocesses of train.py at a time. Runs go to
+``<out>/seed<k>/<algo>/mvm_env-<Format>-v3_1/`` (YAML budgets of mvm_lab/hyperparams).
+Interrupted: run the same command again -- finished runs are kept, unfinished ones continue
+from their last checkpoint (``train.py --resume``).
+Tables: ``<out>/results.md`` (baselines, the optimum, and per algorithm the IQM [95 %
+bootstrap CI] over seeds of the best models), wall time per run from ``train_time.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+FORMATS = ("Sprint", "TimeTrial", "EnergyBudget", "Eco")
+
+
+def _env_name(fmt) -> str:
+    from .sb3_factory import env_folder_name
+
+    return env_folder_name(fmt)
+
+
+def run_folder(out, seed, algo, fmt) -> Path:
+    return Path(out) / f"seed{seed}" / algo / f"{_env_name(fmt)}_1"
+
+
+def _finished(run: Path, fmt: str) -> bool:
+    return (run / f"{_env_name(fmt)}.zip").exists()
+
+
+def _command(out, seed, algo, fmt, extra):
+    cmd = [sys.executable, "-m", "mvm_lab.train", "--algo", algo, "--format", fmt,
+           "--seed", str(seed), "--out", str(Path(out) / f"seed{seed}"), "--no-eval"]
+    run = run_folder(out, seed, algo, fmt)
+    if run.exists():
+        from .sb3_factory import latest_checkpoint
+
+        if latest_checkpoint(run) is None:     # died before its first checkpoint: restart
+            import shutil
+
+            shutil.rmtree(run)
+        else:
+            cmd.append("--resume")
+    return cmd + list(extra)
+
+
+def train_all(out, algos, formats, seeds, jobs=2, extra=()):
+    """Train the missing runs, ``jobs`` at a time; returns {(algo, fmt, seed): returncode}."""
+    todo = [(a, f, s) for f in formats for a in algos for s in seeds
+            if not _finished(run_folder(out, s, a, f), f)]
+    running, codes = {}, {}
+    Path(out).mkdir(parents=True, exist_ok=True)
+    while todo or running:
+        while todo and len(running) < jobs:
+            key = todo.pop(0)
+            log = open(Path(out) / f"train_{key[0]}_{key[1]}_seed{key[2]}.log", "a")
+            cmd = _command(out, key[2], key[0], key[1], extra)
+            print(time.strftime("%H:%M:%S"), " ".join(cmd[1:]), flush=True)
+            running[key] = (subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT), log)
+        time.sleep(2.0)
+        for key, (proc, log) in list(running.items()):
+            if proc.poll() is not None:
+                log.close()
+                codes[key] = proc.returncode
+                del running[key]
+                print(time.strftime("%H:%M:%S"), key, "exit", proc.returncode, flush=True)
+    return codes
+
+
+def _train_stats(runs, fmt):
+    """(steps, mean wall s per run) from the runs' train_time.txt (last line: total steps)."""
+    steps, walls = [], []
+    for r in runs:
+        p = Path(r) / "train_time.txt"
+        if p.exists():
+            lines = [ln.split() for ln in p.read_text().split("\n") if ln.strip()]
+            steps.append(int(lines[-1][0]))
+            walls.append(sum(float(ln[1]) for ln in lines))
+    return (max(steps) if steps else 0), (float(np.mean(walls)) if walls else float("nan"))
+
+
+def tables(out, algos, formats, seeds) -> str:
+    from .evaluation import evaluate_specs, format_table
+    from .registry import optimum_available
+
+    parts = []
+    for fmt in formats:
+        specs = ["full", "constant", "strong"]
+        if optimum_available(fmt):
+            specs.append("optimal")
+        notes, labels = [], {}
+        for a in algos:
+            runs = [run_folder(out, s, a, fmt) for s in seeds]
+            runs = [r for r in runs if (r / "config.yml").exists()]
+            if runs:
+                spec = str(Path(out) / "seed*" / a / f"{_env_name(fmt)}_1")
+                specs.append(spec)
+                labels[spec] = f"{a.upper()} residual, {len(runs)} seed{'s' * (len(runs) > 1)}"
+                steps, wall = _train_stats(runs, fmt)
+                notes.append(f"{a.upper()}: {len(runs)} seeds, {steps:.0f} steps each, "
+                             f"{wall / 60:.1f} min training wall time per run")
+        res = evaluate_specs(specs, fmt, {}, record=False)
+        for row in res["rows"]:
+            row["policy"] = labels.get(row["policy"], row["policy"])
+        parts.append(f"### {fmt}\n\n{format_table(res)}\n\n" + "; ".join(notes) + "\n")
+    return "\n".join(parts)
+
+
+def _train(a) -> dict:
+    """The trainings as a pool of train.py subprocesses (on Ray: ``mvm-sweep --matrix``).
+    Returns the failed runs."""
+    codes = train_all(a.out, a.algos, a.formats, a.seeds, a.jobs)
+    return {k: c for k, c in codes.items() if c != 0}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m mvm_lab.matrix", description=__doc__.split(
+        "\n\n")[0])
+    ap.add_argument("--algos", nargs="+", default=["ppo", "sac", "ars"])
+    ap.add_argument("--formats", nargs="+", default=list(FORMATS), choices=FORMATS)
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--jobs", type=int, default=2, help="trainings at once (2 cores: 2)")
+    ap.add_argument("--out", default="logs/matrix")
+    ap.add_argument("--table-only", action="store_true", help="evaluate existing runs only")
+    a = ap.parse_args(argv)
+    if not a.table_only:
+        bad = _train(a)
+        if bad:
+            print(f"failed trainings (see their logs in {a.out}): {bad}", file=sys.stderr)
+    text = tables(a.out, a.algos, a.formats, a.seeds)
+    (Path(a.out) / "results.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
