@@ -51,7 +51,7 @@ __all__ = ["BUILTIN_TRACKS", "Track", "TrackError", "builtin", "get_track", "loa
            "DEFAULT_SMOOTHING_M", "DEFAULT_PATH_SMOOTHING_M", "DEFAULT_DS"]
 
 #: Names accepted by :func:`builtin` and :func:`get_track`.
-BUILTIN_TRACKS = ("straight", "silesia_ring_2025")
+BUILTIN_TRACKS = ("straight", "silesia_ring_2025", "lusail_international")
 
 #: Elevation smoothing: Gaussian sigma along s [m].
 DEFAULT_SMOOTHING_M = 10.0
@@ -77,7 +77,14 @@ _SILESIA_SOURCE = (
     "builtin: Shell Eco-marathon Europe 2025 circuit at Silesia Ring (Kamien Slaski, Poland), "
     "lap from the lap line; data/silesia_ring.csv of schto173/ecomarathon_strategy_sim, "
     "MIT License, Copyright (c) 2026 Tom Schmitz (see mvm_env/data/tracks/NOTICE.md)")
+_LUSAIL_SOURCE = (
+    "builtin: Lusail International Circuit (Qatar), F1 layout, plan view only (flat at 5 m), "
+    "rounded and resampled at 1 m by benchmarks/build_lusail_track.py; circuits/qa-2004.geojson "
+    "of bacinger/f1-circuits, MIT License, Copyright (c) 2019-2022 Tomislav Bacinger (see "
+    "mvm_env/data/tracks/NOTICE.md)")
 _STRAIGHT_SOURCE = "builtin: straight flat road (the paper's test bench)"
+#: the packaged track files' source lines
+_FILE_SOURCES = {"silesia_ring_2025": _SILESIA_SOURCE, "lusail_international": _LUSAIL_SOURCE}
 
 
 class TrackError(ValueError):
@@ -878,20 +885,23 @@ def _builtin_cached(name: str, options: tuple) -> Track:
                       smoothing_m=opts.pop("smoothing_m", DEFAULT_SMOOTHING_M),
                       path_smoothing_m=opts.pop("path_smoothing_m", DEFAULT_PATH_SMOOTHING_M),
                       closed=opts.pop("closed", None), ds=opts.pop("ds", DEFAULT_DS),
-                      source=_SILESIA_SOURCE)
+                      source=_FILE_SOURCES[name])
 
 
 def builtin(name: str, **options) -> Track:
     """A packaged track by name (``BUILTIN_TRACKS``).
 
     'straight': ``Track.straight(length=...)``; 'silesia_ring_2025': the packaged Shell
-    Eco-marathon Europe 2025 lap, options as :func:`load_track` (smoothing_m,
-    path_smoothing_m, ds, closed). Tracks are immutable, so results are cached.
+    Eco-marathon Europe 2025 lap; 'lusail_international': the packaged plan view of Lusail
+    International Circuit (flat; docs/tracks_second.md). The packaged laps take the options
+    of :func:`load_track` (smoothing_m, path_smoothing_m, ds, closed). Tracks are immutable,
+    so results are cached.
     """
     if name not in BUILTIN_TRACKS:
         raise TrackError(f"unknown builtin track {name!r}; builtins: {', '.join(BUILTIN_TRACKS)}")
-    allowed = {"straight": {"length"},
-               "silesia_ring_2025": {"smoothing_m", "path_smoothing_m", "ds", "closed"}}[name]
+    file_opts = {"smoothing_m", "path_smoothing_m", "ds", "closed"}
+    allowed = {"straight": {"length"}, "silesia_ring_2025": file_opts,
+               "lusail_international": file_opts}[name]
     extra = sorted(set(options) - allowed)
     if extra:
         raise TrackError(f"builtin track {name!r}: unknown option(s) {', '.join(extra)}; "

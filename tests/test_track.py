@@ -89,7 +89,7 @@ def stadium(straight=100.0, radius=30.0, step=1.0, start=0.0):
 # --- builtins --------------------------------------------------------------------------------
 
 def test_builtins_load():
-    assert BUILTIN_TRACKS == ("straight", "silesia_ring_2025")
+    assert BUILTIN_TRACKS == ("straight", "silesia_ring_2025", "lusail_international")
     for name in BUILTIN_TRACKS:
         t = builtin(name)
         assert isinstance(t, Track) and t.name == name
