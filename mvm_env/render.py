@@ -806,13 +806,19 @@ def _example_readout(t_show=9.9):
             "slip_b": tel.slip_b[-1]}
 
 
-def _example_circuit_readout(track, t_show=460.0, voltage=17.3, laps=11, time_limit=2100.0):
+def _example_circuit_readout(track, t_show=460.0, voltage=17.3, laps=11):
     """Readout of the default car at a constant ``voltage`` on ``track``, at t_show [s].
 
-    The race around it (``laps`` laps in ``time_limit`` s, as Shell Eco-marathon Europe 2025)
-    and the 1.5 m/s head wind are illustrative: the run itself has no wind.
+    The race around it (``laps`` laps at the circuit formats' pace, Shell Eco-marathon Europe
+    2025's 11 laps of Silesia Ring in 2100 s) and the 1.5 m/s head wind are illustrative:
+    the run itself has no wind.
     """
     from .simulate import simulate
+    from .tasks import Circuit
+    from .track import get_track
+    rule = Circuit()
+    v_pace = rule.pace_laps * get_track(rule.track).length / rule.pace_time
+    time_limit = laps * track.length / v_pace
     tel = simulate(t_show, voltage, track=track, record_dt=1.0)
     return {"t": tel.t[-1], "x": tel.x[-1], "v": tel.v[-1], "I": tel.I[-1], "V": tel.V[-1],
             "M_brake": 0.0, "E_batt_Wh": tel.E_batt[-1] / 3600.0,
