@@ -40,7 +40,7 @@ import numpy as np
 
 from mvm_env import CarParams
 
-from .circuit_spec import CIRCUIT_SPECS, CircuitRace, CircuitSpecError
+from .circuit_spec import ISSUE_TABLE_SPECS, CircuitRace, CircuitSpecError
 from .qs import (C_BUCK, C_C1, C_CAIR, C_CS, C_ETA, C_FNB, C_FNF, C_G, C_I12, C_J_R, C_M_TOT,
                  C_M_W, C_R, C_R_B, C_R_M, C_ROLL, C_SLIP, C_V_B, C_V_WIND, DP, WH, QSCar,
                  course)
@@ -276,7 +276,7 @@ def refine(spec, car=None, ds_list=(2.0, 1.0, 0.5), log=print) -> list:
 
 # --- replay through the full model ------------------------------------------------------------
 def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, control_dt=0.05,
-           k_v=0.5, k_t=0.05, time_margin=0.2, log=print) -> dict:
+           k_v=0.5, k_t=0.05, time_margin=0.2, log=print, head_wind=None) -> dict:
     """Drive the optimum's v(x) with a speed-tracking driver on the full physics, then run
     the recorded schedule through ``mvm_env.simulate`` on the track; returns the result.
 
@@ -284,6 +284,11 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
     t - t_opt(x) (T_limit - time_margin) / T_opt (time-keeping on a schedule that finishes
     time_margin seconds early: behind it by 1 s raises the reference by k_t); brake where the
     optimum brakes or the car is above the reference by 0.3 m/s with no drive asked.
+
+    head_wind: a function x [m] -> head wind [m/s] written into the car's ``P_V_WIND`` before
+    every control period (as the env's ``apply_wind`` does); ``mvm_env.simulate`` has no
+    position-dependent wind, so then only the schedule is returned (V, M, periods) and the
+    caller runs it in the env (``mvm_lab.optimal.episode``).
     """
     from mvm_env.physics import N_STATE, pack, rk4_period
     from mvm_env.physics import layout as PL
@@ -336,12 +341,18 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
             launching = v < 1.0 or x < x_prev + 1.0
         Vs.append(Vc)
         Ms.append(Mc)
+        if head_wind is not None:
+            p[PL.P_V_WIND] = head_wind(x)
         rk4_period(y, Vc, Mc, p, tab, control_dt, 0)
         t += control_dt
         if y[PL.FAULT] != 0.0:
             break
     Vs, Ms = np.array(Vs), np.array(Ms)
     out = dict(periods=len(Vs), control_dt=control_dt, V=Vs, M=Ms)
+    if head_wind is not None:
+        out.update(driver_x=float(y[PL.X]), driver_T=len(Vs) * control_dt,
+                   driver_E=float(y[PL.E_BATT]), driver_fault=float(y[PL.FAULT]))
+        return out
     try:
         tel = simulate(len(Vs) * control_dt, Vs, Ms, params=params, control_dt=control_dt,
                        track=track)
@@ -366,14 +377,16 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m mvm_lab.optimal.circuit", description=(
         "Circuit reference optimum: DP warm start, distance-domain NLP, refinement, replay."))
-    ap.add_argument("--race", default="lap", choices=sorted(CIRCUIT_SPECS))
+    ap.add_argument("--race", default="lap", choices=sorted(ISSUE_TABLE_SPECS),
+                    help="a case of issue 11's table (not the env's races: those are "
+                    "python -m mvm_lab.optimal.episode)")
     ap.add_argument("--ds", type=float, default=1.0, help="NLP step [m]")
     ap.add_argument("--refine", action="store_true", help="also solve on ds/2 (and 2 ds)")
     ap.add_argument("--freewheel", action="store_true", help="the reduced model's freewheel car")
     ap.add_argument("--no-replay", action="store_true")
     ap.add_argument("--json", help="write the summary to this file")
     a = ap.parse_args(argv)
-    spec = CIRCUIT_SPECS[a.race]
+    spec = ISSUE_TABLE_SPECS[a.race]
     car = QSCar.from_params(freewheel=a.freewheel)
     summary = {"race": spec.name, "freewheel": a.freewheel}
     if a.refine:

@@ -1,5 +1,10 @@
-"""Circuit races as the circuit optimum sees them (local specs; the env's formats are built
-elsewhere and are not imported here).
+"""Circuit races as the circuit optimum sees them.
+
+Two sources of races: the env's circuit formats (``mvm_lab.optimal.env_race.race_from_env``:
+the track's own lap length, the env's time limit and stop zone; the per-episode optimum and
+the held-out metrics use only these), and ``ISSUE_TABLE_SPECS`` below, the cases of issue
+11's "Why" table (lap 1319.6 m, a stop at 1000 m) that ``qs`` reproduces. The latter are not
+the env's races: do not compare their J* with an env episode.
 
 A race is ``laps`` laps of ``lap_length`` metres on a closed ``track`` within ``time_limit``
 seconds, least battery energy. It starts at lap coordinate ``start_at`` either from rest
@@ -10,7 +15,7 @@ Wind: a steady wind of ``wind_speed`` m/s blowing from bearing ``wind_from_deg``
 from north); its head component at s is w sin(beta + heading(s)), heading counter-clockwise
 from east, so it changes around the lap.
 
-    >>> spec = CIRCUIT_SPECS["lap"]; spec.distance
+    >>> spec = ISSUE_TABLE_SPECS["lap"]; spec.distance
     1319.6
 """
 
@@ -21,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-#: the Silesia Ring lap of issue 11 (the builtin track is 1319.70 m; the race uses this)
+#: the Silesia Ring lap of issue 11's table (the builtin track, and the env, use 1319.695 m)
 SILESIA_LAP = 1319.6
 #: 11 laps within 35 min (the issue's Shell Eco-marathon Europe 2025 reading); 2100/11 s a lap
 RACE_TIME = 2100.0
@@ -95,8 +100,8 @@ class CircuitRace:
 
 
 _LAP_T = RACE_TIME / 11
-#: the cases of issue 11's table (and the race), by key
-CIRCUIT_SPECS = {
+#: the cases of issue 11's table (and the race), by key: NOT the env's formats (see above)
+ISSUE_TABLE_SPECS = {
     "flying": CircuitRace("flying lap", start="flying"),
     # the wind along the circuit's long axis (from 112 deg, ESE): the bearing that maximises
     # the lap mean of the squared head component (0.70 w^2), i.e. the costliest steady wind
@@ -111,3 +116,5 @@ CIRCUIT_SPECS = {
     "eco": CircuitRace("Eco 1 km <= 144 s (flat)", lap_length=1000.0, time_limit=144.0,
                        track="straight"),
 }
+#: the old name of ISSUE_TABLE_SPECS (kept for code written against it)
+CIRCUIT_SPECS = ISSUE_TABLE_SPECS

@@ -53,7 +53,7 @@ from numba import njit
 
 from mvm_env import CarParams
 
-from .circuit_spec import CIRCUIT_SPECS, CircuitRace, CircuitSpecError
+from .circuit_spec import ISSUE_TABLE_SPECS, CircuitRace, CircuitSpecError
 
 WH = 3600.0
 INF = 1e300
@@ -1009,7 +1009,7 @@ GRID = dict(dv=0.05, ds=1.0)
 
 def row(key, freewheel, dv=0.05, ds=1.0, spec=None, params=None):
     """(cruise J, cruise text, DPResult) of one row."""
-    spec = spec or CIRCUIT_SPECS[key]
+    spec = spec or ISSUE_TABLE_SPECS[key]
     car = QSCar.from_params(params, freewheel=freewheel)
     E_c, text = cruise_baseline(spec, car)
     res = DP(spec, car, dv=dv, ds=ds).solve()
@@ -1052,7 +1052,7 @@ def main(argv=None):
     for n in rows:
         key, fw, ic, io = ISSUE_ROWS[n]
         E_c, text, res = row(key, fw, a.dv, a.ds, params=params)
-        name = CIRCUIT_SPECS[key].name + (", freewheel" if fw else "")
+        name = ISSUE_TABLE_SPECS[key].name + (", freewheel" if fw else "")
         h = (E_c - res.E) / E_c
         print(f"| {name} | {E_c / WH:.2f} Wh ({text}) | {res.Wh:.2f} Wh ({describe(res)}) | "
               f"{100 * h:.2f} % | {ic} / {io} Wh, {100 * (ic - io) / ic:.2f} % | "
@@ -1064,8 +1064,8 @@ def main(argv=None):
         for n, name, res in ref:
             key, fw = ISSUE_ROWS[n][:2]
             car = QSCar.from_params(params, freewheel=fw)
-            r1 = DP(CIRCUIT_SPECS[key], car, dv=a.dv / 2, ds=a.ds).solve()
-            r2 = DP(CIRCUIT_SPECS[key], car, dv=a.dv, ds=a.ds / 2).solve()
+            r1 = DP(ISSUE_TABLE_SPECS[key], car, dv=a.dv / 2, ds=a.ds).solve()
+            r2 = DP(ISSUE_TABLE_SPECS[key], car, dv=a.dv, ds=a.ds / 2).solve()
             ch = max(abs(r1.E - res.E), abs(r2.E - res.E)) / res.E
             print(f"| {name} | {res.Wh:.3f} | {r1.Wh:.3f} | {r2.Wh:.3f} | {100 * ch:.3f} % |",
                   flush=True)

@@ -1,0 +1,292 @@
+"""Held-out evaluation of a policy on the circuit formats against the per-episode optimum
+(docs/circuit_metrics.md).
+
+Per episode (a condition seed: car, wind and gusts; ``mvm_lab.optimal.episode``):
+
+* J*_c  the per-episode optimum's energy [Wh] (the car and the steady wind known in advance);
+* J     the policy's battery energy at the line [Wh], if it finished (else a DNF);
+* G_c = |J*_c - J| / |J*_c|                       energy overspent (``gap_c``);
+* NS_c = (J_ac - J) / (J_ac - J*_c)               0: the adaptive cruise, 1: the optimum
+  (``ns_c``), J_ac the adaptive cruise baseline (tuned on the nominal car) driven in the same
+  episode; only where the headroom (J_ac - J*_c) / J*_c >= ``MIN_HEADROOM`` (2 %), else nan.
+
+A DNF (time limit, missed stop, crash) has no J: it counts in the finish rate, and its G_c and
+NS_c are nan (left out of the means, IQMs and CIs, whose counts are reported); an episode
+where the adaptive cruise did not finish has no NS_c for any policy. So a policy's G_c is over
+the episodes it finished: read it together with its finish rate (a policy that gives up the
+hard episodes looks better on G_c than it is; the table says how many episodes each mean has).
+
+Rivals of a policy (issue 11): (a) the circuit heuristics tuned on the nominal car
+(``constant``, ``adaptive_cruise``, ``launch_cruise``, ``pulse_glide`` from the baseline
+cache), (b) ``open_loop``: the nominal optimum's V / brake schedule recorded by its replay,
+applied by the clock in the randomised episode.
+
+Held-out seeds: ``HELD_OUT_START`` (1 000 000) onward, disjoint from training resets (run
+seed + env index) and the training eval env (run seed + 10 000).
+
+    python -m mvm_lab.circuit_eval --format SilesiaLap --seeds 1000000-1000019 --out runs/ev
+    python -m mvm_lab.circuit_eval --format SilesiaStop --n 20 --policy path/to/model.zip
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .evaluation import bootstrap_ci, iqm
+from .optimal.episode import HELD_OUT_START, episode_optimum, parse_seeds
+from .policy import BasePolicy, FunctionPolicy, ObsDecoder, SchedulePolicy
+
+MIN_HEADROOM = 0.02                      # NS_c only where (J_ac - J*_c) / J*_c >= this
+CIRCUIT_BASELINES = ("constant", "adaptive_cruise", "launch_cruise", "pulse_glide")
+OPEN_LOOP = "open_loop"                  # the nominal optimum's schedule, open loop
+DEFAULT_RIVALS = CIRCUIT_BASELINES + (OPEN_LOOP,)
+
+
+# --- metrics -----------------------------------------------------------------------------------
+def gap_c(J, J_star):
+    """G_c = |J*_c - J| / |J*_c| (nan where J is nan: a DNF)."""
+    J, Js = np.asarray(J, float), np.asarray(J_star, float)
+    return np.abs(Js - J) / np.abs(Js)
+
+
+def headroom(J_ac, J_star):
+    """(J_ac - J*_c) / J*_c: what the adaptive cruise leaves to gain."""
+    return (np.asarray(J_ac, float) - np.asarray(J_star, float)) / np.asarray(J_star, float)
+
+
+def ns_c(J, J_ac, J_star, min_headroom=MIN_HEADROOM):
+    """NS_c = (J_ac - J) / (J_ac - J*_c) where the headroom >= min_headroom, else nan (also nan
+    where J or J_ac is nan: a DNF)."""
+    J, Jac, Js = (np.asarray(a, float) for a in (J, J_ac, J_star))
+    h = headroom(Jac, Js)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (Jac - J) / (Jac - Js)
+    return np.where(np.isfinite(h) & (h >= min_headroom), out, np.nan)
+
+
+def summarize(values, n_boot=2000, seed=0) -> dict:
+    """mean, IQM and their 95 % bootstrap CIs over the finite values, and their count."""
+    x = np.asarray(values, float)
+    x = x[np.isfinite(x)]
+    if len(x) == 0:
+        return {"n": 0, "mean": math.nan, "mean_ci": (math.nan, math.nan), "iqm": math.nan,
+                "iqm_ci": (math.nan, math.nan)}
+    return {"n": int(len(x)), "mean": float(x.mean()),
+            "mean_ci": bootstrap_ci(x, stat=np.mean, n_boot=n_boot, seed=seed),
+            "iqm": iqm(x), "iqm_ci": bootstrap_ci(x, n_boot=n_boot, seed=seed)}
+
+
+# --- policies ----------------------------------------------------------------------------------
+def _sb3_zip(path):
+    from .policy import SB3Policy
+    from .sb3_factory import ALGOS, load_model
+
+    errors = []
+    for algo in ALGOS:
+        try:
+            return SB3Policy(load_model(algo, Path(path)), name=Path(path).stem)
+        except Exception as e:  # noqa: BLE001 - try the next algorithm class
+            errors.append(f"{algo}: {type(e).__name__}")
+    raise ValueError(f"{path}: not loadable by any of {', '.join(ALGOS)} ({'; '.join(errors)})")
+
+
+def open_loop_policy(fmt, params=None, config=None, **optimum_kw) -> BasePolicy:
+    """The nominal optimum's replayed schedule as a clock-driven policy (rival b)."""
+    optimum_kw["replay"] = True
+    nom = episode_optimum(fmt, None, config, params=params, **optimum_kw)
+    rp = nom.get("replay") or {}
+    if "V" not in rp:
+        raise ValueError(f"{fmt}: the nominal optimum has no replayed schedule (freewheel car "
+                         f"or a failed replay: {rp.get('error', 'no replay')})")
+    dec = ObsDecoder({**(config or {}), "format": fmt, **({"car": params} if params else {})})
+    return SchedulePolicy(rp["V"], rp["M"], dec.control_dt, dec, name=OPEN_LOOP)
+
+
+def resolve(spec, fmt, params=None, config=None, tune_missing=False) -> BasePolicy:
+    """A policy from: a Policy, a callable obs -> action, a baseline name, ``open_loop``, an
+    SB3 model .zip (no VecNormalize) or a run folder (``mvm_lab.registry``)."""
+    if isinstance(spec, BasePolicy) or (hasattr(spec, "reset") and callable(spec)):
+        return spec
+    if callable(spec):
+        return FunctionPolicy(spec, name=getattr(spec, "__name__", "function"))
+    spec = str(spec)
+    if spec == OPEN_LOOP:
+        return open_loop_policy(fmt, params, config)
+    from .baselines import BASELINES, get_baseline
+
+    if spec in BASELINES:
+        # tuned on the nominal car and calm: the team's tuning, not the episode's
+        return get_baseline(spec, fmt, params, {"format": fmt}, tune_missing=tune_missing)
+    if spec.endswith(".zip"):
+        return _sb3_zip(spec)
+    from .registry import load_sb3_policy
+
+    return load_sb3_policy(spec, fmt=fmt)
+
+
+# --- the harness -------------------------------------------------------------------------------
+def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS, params=None,
+             freewheel=False, config=None, solve_missing=False, tune_missing=False,
+             min_headroom=MIN_HEADROOM, n_boot=2000, optimum_kw=None, log=print) -> dict:
+    """Every policy (and the rivals) on the held-out seeds: per-episode rows and per-policy
+    summaries (module docstring). params: the nominal car; the episodes randomise it.
+    optimum_kw: passed to ``episode_optimum`` (settings, replay: tests use coarse grids)."""
+    from mvm_env import CarParams
+
+    from .rollout import rollout
+
+    if freewheel:
+        params = (params or CarParams()).replace(freewheel=True)
+    seeds = list(seeds if seeds is not None else range(HELD_OUT_START, HELD_OUT_START + 20))
+    base = {**(config or {}), "format": fmt}
+    cfg = {**base, "randomize": True, **({"car": params} if params is not None else {})}
+    t0 = time.perf_counter()
+    okw = dict(optimum_kw or {})
+    opts = [episode_optimum(fmt, s, config, params=params, solve=solve_missing, log=log, **okw)
+            for s in seeds]
+    J_star = np.array([o["J_star_Wh"] for o in opts])
+    names, pols, notes = [], [], {}
+    want = list(policies) + [r for r in rivals if r not in policies]
+    if "adaptive_cruise" not in want:
+        want.append("adaptive_cruise")              # J_ac: NS_c's reference
+    for spec in want:
+        try:
+            pol = (open_loop_policy(fmt, params, config, **okw) if spec == OPEN_LOOP else
+                   resolve(spec, fmt, params, config, tune_missing=tune_missing))
+        except (ValueError, KeyError, FileNotFoundError) as e:
+            if spec in rivals:
+                notes[str(spec)] = str(e)
+                log(f"[{fmt}] rival {spec} left out: {e}")
+                continue
+            raise
+        names.append(pol.name if not isinstance(spec, str) or spec.endswith(".zip")
+                     or "/" in spec else spec)
+        pols.append(pol)
+    results = {}
+    for name, pol in zip(names, pols):
+        r = rollout(pol, cfg, seeds=seeds)["race"]
+        fin = np.asarray(r["finished"], bool)
+        J = np.where(fin, np.asarray(r["energy_Wh"], float), np.nan)
+        results[name] = {"finished": fin, "J": J, "race": r}
+    if "adaptive_cruise" not in results:
+        raise ValueError(f"{fmt}: no adaptive_cruise baseline ({notes.get('adaptive_cruise')})"
+                         "; NS_c needs it")
+    J_ac = results["adaptive_cruise"]["J"]
+    h = headroom(J_ac, J_star)
+    rows, episodes = [], []
+    for name in names:
+        res = results[name]
+        G = gap_c(res["J"], J_star)
+        NS = ns_c(res["J"], J_ac, J_star, min_headroom)
+        res["G"], res["NS"] = G, NS
+        g, n = summarize(G, n_boot), summarize(NS, n_boot)
+        fin = res["finished"]
+        rows.append({"policy": name, "episodes": len(seeds),
+                     "finish_rate": float(fin.mean()), "G_c": g, "NS_c": n,
+                     "signed_gap_mean": float(np.nanmean((res["J"] - J_star) / J_star))
+                     if fin.any() else math.nan,
+                     "energy_Wh_mean": float(np.nanmean(res["J"])) if fin.any() else math.nan,
+                     "dnf_reasons": sorted({str(x) for x, f in zip(res["race"]["dnf_reason"],
+                                                                   fin) if not f})})
+    for j, s in enumerate(seeds):
+        ep = {"seed": s, "J_star_Wh": float(J_star[j]), "headroom_ac": float(h[j]),
+              "known": opts[j]["known"], "status": opts[j]["status"]}
+        rp = opts[j].get("replay") or {}
+        if "steady" in rp:
+            ep["replay_steady_Wh"] = rp["steady"]["energy_Wh"] if rp["steady"]["finished"] \
+                else math.nan
+            ep["replay_gap"] = rp.get("gap")
+            e2 = rp.get("episode") or {}
+            ep["replay_episode_Wh"] = e2.get("energy_Wh") if e2.get("finished") else math.nan
+        for name in names:
+            res = results[name]
+            ep[name] = {"J_Wh": float(res["J"][j]), "finished": bool(res["finished"][j]),
+                        "dnf_reason": res["race"]["dnf_reason"][j], "G_c": float(res["G"][j]),
+                        "NS_c": float(res["NS"][j])}
+        episodes.append(ep)
+    out = {"format": fmt, "freewheel": bool(freewheel), "seeds": seeds,
+           "min_headroom": min_headroom, "J_star": summarize(J_star, n_boot),
+           "J_star_range": [float(np.min(J_star)), float(np.max(J_star))],
+           "headroom_ac": summarize(h, n_boot), "ns_eligible": int(np.sum(h >= min_headroom)),
+           "rows": rows, "episodes": episodes, "notes": notes,
+           "seconds": time.perf_counter() - t0}
+    return out
+
+
+def _ci(s, key, scale=100.0, fmt="{:.2f}"):
+    v, (lo, hi) = s[key], s[key + "_ci"]
+    if not math.isfinite(v):
+        return "-"
+    return f"{fmt.format(scale * v)} [{fmt.format(scale * lo)}, {fmt.format(scale * hi)}]"
+
+
+def table(result: dict) -> str:
+    """The per-policy markdown table."""
+    js = result["J_star"]
+    lines = [f"{result['format']}{' (freewheel car)' if result['freewheel'] else ''}: "
+             f"{len(result['seeds'])} held-out episodes (seeds {result['seeds'][0]}.."
+             f"{result['seeds'][-1]}); J*_c mean {js['mean']:.3f} Wh (range "
+             f"{result['J_star_range'][0]:.3f}-{result['J_star_range'][1]:.3f}); NS_c on "
+             f"{result['ns_eligible']} episodes with headroom >= "
+             f"{100 * result['min_headroom']:.0f} %", "",
+             "| policy | finish | mean G_c % [95 % CI] | IQM G_c % [95 % CI] | n | "
+             "mean NS_c [95 % CI] | n | energy Wh |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        g, n = r["G_c"], r["NS_c"]
+        e = r["energy_Wh_mean"]
+        lines.append(f"| {r['policy']} | {100 * r['finish_rate']:.0f} % | {_ci(g, 'mean')} | "
+                     f"{_ci(g, 'iqm')} | {g['n']} | {_ci(n, 'mean', 1.0, '{:.3f}')} | "
+                     f"{n['n']} | {'-' if not math.isfinite(e) else f'{e:.3f}'} |")
+    for k, v in result.get("notes", {}).items():
+        lines.append(f"\n({k}: {v})")
+    return "\n".join(lines)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m mvm_lab.circuit_eval", description=(
+        "Held-out circuit evaluation: G_c, NS_c and finish rate against the per-episode "
+        "optimum, with the nominal-tuned heuristics and the open-loop nominal optimum."))
+    ap.add_argument("--format", default="SilesiaLap")
+    ap.add_argument("--seeds", help=f"e.g. {HELD_OUT_START}-{HELD_OUT_START + 19}")
+    ap.add_argument("--n", type=int, default=20, help=f"seeds {HELD_OUT_START}.. (no --seeds)")
+    ap.add_argument("--policy", action="append", default=[],
+                    help="a baseline name, open_loop, an SB3 .zip or a run folder (repeat)")
+    ap.add_argument("--rivals", default=",".join(DEFAULT_RIVALS),
+                    help="comma-separated rivals ('' for none; adaptive_cruise always runs)")
+    ap.add_argument("--freewheel", action="store_true")
+    ap.add_argument("--solve-missing", action="store_true",
+                    help="solve per-episode optima not in the cache (else an error)")
+    ap.add_argument("--tune-missing", action="store_true",
+                    help="tune baselines not in the cache (nominal car)")
+    ap.add_argument("--out", default="runs/circuit_eval", help="folder for eval.json, table.md")
+    a = ap.parse_args(argv)
+    seeds = parse_seeds(a.seeds) if a.seeds else list(range(HELD_OUT_START,
+                                                            HELD_OUT_START + a.n))
+    rivals = tuple(r for r in a.rivals.split(",") if r)
+    res = evaluate(a.format, seeds, a.policy, rivals=rivals, freewheel=a.freewheel,
+                   solve_missing=a.solve_missing, tune_missing=a.tune_missing)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "eval.json").write_text(json.dumps(res, indent=1, default=_json_default))
+    (out / "table.md").write_text(table(res) + "\n")
+    print(table(res))
+    return 0
+
+
+if __name__ == "__main__":
+    main()

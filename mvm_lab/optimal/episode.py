@@ -1,0 +1,367 @@
+"""The per-episode optimum of a circuit format: what the best driver who knows the episode's
+car and steady wind in advance would spend (docs/circuit_metrics.md).
+
+Given (env id / format / config, seed): reset the env with that seed, read what the optimum
+may know in advance, build the env's race (``env_race.race_from_env``) and solve it.
+
+What the optimum knows (``KNOWN``): the car, including its randomised values (driver mass
+m_driver, tyre peak friction c1, rolling resistance scale roll_scale, battery EMF V_batt),
+and the episode's mean wind (speed, direction). What it does not know: the gusts (their
+intensity, length scale and seed; the env draws them per control step), so its J* is that of
+the steady wind. Gusts add drag on average (c_air E[(v + w + g)^2] > c_air (v + w)^2), so a
+policy in the gusty episode cannot quite reach J*: ``replay`` reports that cost separately.
+
+The reference (``reference_optimum``, the one function to swap for a better freewheel
+reference later):
+
+* the paper's car: the distance-domain NLP (``circuit.solve_circuit``) on ds from
+  ``SETTINGS`` (grid refinement < 0.05 %, docs/circuit_metrics.md), warm-started from the DP;
+* a freewheel car (``powertrain.freewheel = True``): the DP of ``qs`` (it charges the rotor's
+  spin-up at every re-coupling; the smooth NLP cannot).
+
+Replay (paper's car only; ``circuit.replay`` has no freewheel driver): its speed-tracking
+driver on the episode's car and steady head wind at the env's control step, then that V /
+brake schedule run open loop in the env (1) with the steady wind only (the model gap of the
+reduced model: J_replay vs J*) and (2) in the episode itself, gusts included.
+
+Cache: one JSON per episode in ``cache_dir()`` ($MVM_EPISODE_CACHE, else
+mvm_lab/cache/episodes/<format>/), named by a key over the format's task (track by content,
+laps, stop zone, control step, time limit), the car's parameter hash, the known conditions,
+the solver settings and ``CODE_VERSION``; the held-out evaluation reads it, never re-solves.
+
+    python -m mvm_lab.optimal.episode --format SilesiaLap --seeds 1000000-1000019
+    python -m mvm_lab.optimal.episode --format SilesiaStop --seeds nominal --no-replay
+    python -m mvm_lab.optimal.episode --format SilesiaLap --seeds 1000000-1000004 --freewheel
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mvm_env import CarParams
+
+from ..casadi_model import params_hash
+from .env_race import STOP_MARGIN, STOP_POINT, env_setup, race_from_env
+from .qs import DP, WH, QSCar
+
+#: bump when the model, the transcription or the replay changes what a cached result means
+CODE_VERSION = "episode-1"
+#: the held-out condition seeds (docs/circuit_metrics.md): training resets use seeds
+#: seed .. seed + n_envs - 1 and its eval env seed + 10_000 (mvm_lab.sb3_factory), so the
+#: held-out range starts far above both
+HELD_OUT_START = 1_000_000
+#: the car's values the env randomises and the optimum reads from info["conditions"]
+CAR_KNOWN = ("m_driver", "c1", "roll_scale", "V_batt")
+#: everything the optimum knows in advance (the gusts' intensity, length and seed: not)
+KNOWN = CAR_KNOWN + ("wind_speed", "wind_from_deg")
+#: solver settings per format: NLP step ds [m] and the DP warm start's (dv, ds); freewheel:
+#: the DP's (dv, ds)
+SETTINGS = {
+    "SilesiaLap": {"ds": 2.0, "dp_grid": (0.05, 2.0), "tol": 1e-8, "fw_grid": (0.05, 1.0)},
+    "SilesiaStop": {"ds": 2.0, "dp_grid": (0.05, 2.0), "tol": 1e-8, "fw_grid": (0.05, 1.0)},
+    "SilesiaRace": {"ds": 4.0, "dp_grid": (0.05, 4.0), "tol": 1e-8, "fw_grid": (0.05, 2.0)},
+}
+_DEFAULT_SETTINGS = SETTINGS["SilesiaLap"]
+
+
+def cache_dir(fmt=None) -> Path:
+    base = Path(os.environ.get("MVM_EPISODE_CACHE") or
+                Path(__file__).resolve().parents[1] / "cache" / "episodes")
+    return base / fmt if fmt else base
+
+
+# --- the episode --------------------------------------------------------------------------------
+def read_episode(env="SilesiaLap", seed=None, config=None, params: CarParams | None = None,
+                 randomize=True) -> dict:
+    """The episode of a seed: {format, seed, config, params, conditions, known, setup}.
+
+    env: an env id, a format name or a config dict; params: the nominal car (default: the
+    config's, or the default car); randomize: draw the car and the wind (the held-out
+    evaluation's setting). seed None: the nominal episode (nominal car, calm, no gusts).
+    """
+    cfg = dict(env) if isinstance(env, dict) else {}
+    setup, fmt = env_setup(env, config)
+    cfg = {**cfg, **(config or {}), "format": fmt}
+    if params is not None:
+        cfg["car"] = params
+    if seed is None:
+        cfg["randomize"] = False
+        cfg.pop("wind", None)
+    else:
+        cfg.setdefault("randomize", randomize)
+    from mvm_env.env import MVMRaceEnv
+
+    e = MVMRaceEnv(config=cfg)
+    _, info = e.reset(seed=None if seed is None else int(seed))
+    cond = dict(info["conditions"])
+    nominal = e._setup.params
+    car = nominal.replace(**{k: float(cond[k]) for k in CAR_KNOWN})
+    # the car is the env's own draw (a config that randomises more would break this)
+    env_car = e._cars.cars[0]
+    if params_hash(car) != params_hash(env_car):
+        raise ValueError(f"seed {seed}: the env's car differs from the nominal car with "
+                         f"{', '.join(CAR_KNOWN)} replaced; the optimum would not know it")
+    e.close()
+    known = {k: float(cond[k]) for k in KNOWN}
+    return {"format": fmt, "seed": seed, "config": cfg, "params": car, "nominal": nominal,
+            "conditions": cond, "known": known, "setup": e._setup}
+
+
+def episode_race(ep: dict, stop_at=STOP_POINT):
+    k = ep["known"]
+    return race_from_env(ep["setup"].config, wind_speed=k["wind_speed"],
+                         wind_from_deg=k["wind_from_deg"], stop_at=stop_at,
+                         name=f"{ep['format']} seed {ep['seed']}")
+
+
+def settings_for(fmt, **overrides) -> dict:
+    s = dict(SETTINGS.get(fmt, _DEFAULT_SETTINGS))
+    s.update({k: v for k, v in overrides.items() if v is not None})
+    return s
+
+
+def _task_key(setup) -> dict:
+    from ..baselines import track_key
+
+    t = setup.task
+    c = t.course
+    return {"format": setup.format_name, "track": track_key(setup.config.track),
+            "laps": c.laps, "lap_length": round(float(c.track.length), 9),
+            "stop_zone": None if c.stop_zone is None else [float(z) for z in c.stop_zone],
+            "time_limit": float(t.time_limit), "control_dt": float(setup.control_dt)}
+
+
+def cache_key(ep: dict, settings: dict, stop_at=STOP_POINT, replay=True) -> str:
+    """The entry's name: format's task, car hash, known conditions, solver settings, the stop
+    point rule (formats with a stop zone), the replay flag and CODE_VERSION."""
+    has_stop = ep["setup"].task.course.stop_zone is not None
+    if not has_stop:
+        stop_at = None
+    blob = {"task": _task_key(ep["setup"]), "params": params_hash(ep["params"]),
+            "known": {k: repr(float(v)) for k, v in ep["known"].items()},
+            "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in
+                         sorted(settings.items())},
+            "stop_at": stop_at, "stop_margin": STOP_MARGIN if has_stop else None,
+            "replay": bool(replay),
+            "code": CODE_VERSION}
+    return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+# --- the reference ------------------------------------------------------------------------------
+def reference_optimum(race, params: CarParams, settings: dict, log=print) -> dict:
+    """J* of a race for a car: the NLP (paper's car) or the DP (freewheel car); see the module
+    docstring. Returns {method, J [J], Wh, T, status, seconds, x, v, t, ...} (arrays: numpy)."""
+    t0 = time.perf_counter()
+    if params.powertrain.freewheel:
+        dv, ds = settings["fw_grid"]
+        car = QSCar.from_params(params, freewheel=True)
+        r = DP(race, car, dv=dv, ds=ds).solve()
+        return {"method": f"qs.DP(dv={dv}, ds={ds}), freewheel", "J": float(r.E), "Wh": r.Wh,
+                "T": float(r.T), "status": "DP", "success": True, "spin_ups": int(r.spin_ups),
+                "seconds": time.perf_counter() - t0, "x": r.x, "v": r.v, "t": r.t}
+    from .circuit import solve_circuit
+
+    car = QSCar.from_params(params)
+    r = solve_circuit(race, car, settings["ds"], dp_grid=tuple(settings["dp_grid"]),
+                      tol=settings["tol"], log=log)
+    r["seconds_ipopt"] = r["seconds"]
+    r["method"] = f"circuit NLP (ds={settings['ds']}, DP warm start {tuple(settings['dp_grid'])})"
+    r["seconds"] = time.perf_counter() - t0           # everything: DP, build, IPOPT
+    return r
+
+
+def head_wind_fn(track, speed, from_deg):
+    """x [m] -> the steady head wind [m/s] exactly as ``mvm_env.tasks.apply_wind`` (the track's
+    heading interpolated linearly on its grid, head = -w.d)."""
+    from mvm_env.conditions import Wind, wind_components
+
+    w = Wind(speed=speed, from_deg=from_deg)
+    s_grid = np.arange(track.n) * track.ds
+    hd = np.asarray(track.heading, float)
+    L = track.length
+
+    def f(x):
+        s = x % L if track.closed else min(max(x, 0.0), L)
+        return float(wind_components(w, float(np.interp(s, s_grid, hd)))[0])
+    return f
+
+
+def run_schedule(V, M, config: dict, seeds) -> dict:
+    """An open-loop V / brake schedule (one value per control step) in the env: race results
+    per seed (``mvm_lab.rollout``)."""
+    from ..policy import ObsDecoder, SchedulePolicy
+    from ..rollout import rollout
+
+    dec = ObsDecoder(config)
+    pol = SchedulePolicy(V, M, dec.control_dt, dec, name="schedule")
+    return rollout(pol, config, seeds=list(seeds))["race"]
+
+
+def _race_row(race, j=0) -> dict:
+    out = {}
+    for k, v in race.items():
+        x = v[j]
+        out[k] = x.item() if hasattr(x, "item") else x
+    return out
+
+
+def replay_episode(opt: dict, race, ep: dict, log=print) -> dict:
+    """The optimum through the full physics (paper's car): the replay driver in the steady
+    wind, then its schedule in the env (steady wind only; and the episode itself, gusts)."""
+    from mvm_env.track import get_track
+
+    from .circuit import replay
+
+    setup = ep["setup"]
+    k = ep["known"]
+    track = get_track(race.track)
+    hw = head_wind_fn(track, k["wind_speed"], k["wind_from_deg"])
+    rp = replay(opt, race, ep["params"], control_dt=setup.control_dt, head_wind=hw, log=log)
+    V, M = rp["V"], rp["M"]
+    base = {kk: vv for kk, vv in ep["config"].items() if kk not in ("randomize", "wind")}
+    steady = dict(base, car=ep["params"], randomize=False,
+                  wind={"speed": k["wind_speed"], "from_deg": k["wind_from_deg"],
+                        "intensity": 0.0})
+    r1 = _race_row(run_schedule(V, M, steady, [0]))
+    out = {"periods": int(rp["periods"]), "steady": r1,
+           "gap": (r1["energy_Wh"] * WH - opt["J"]) / opt["J"] if r1["finished"] else math.nan,
+           "V": np.round(V, 5).tolist(), "M": np.round(M, 4).tolist()}
+    if ep["seed"] is not None:
+        r2 = _race_row(run_schedule(V, M, ep["config"], [ep["seed"]]))
+        out["episode"] = r2
+        out["gust_cost"] = ((r2["energy_Wh"] - r1["energy_Wh"]) / r1["energy_Wh"]
+                            if r1["finished"] and r2["finished"] else math.nan)
+    log(f"[{race.name}] replay in the env, steady wind: {'finished' if r1['finished'] else 'DNF'}"
+        f" {r1['time']:.2f} s, {r1['energy_Wh']:.3f} Wh (gap {100 * out['gap']:+.2f} %)"
+        + (f"; in the episode (gusts): {out['episode']['energy_Wh']:.3f} Wh, "
+           f"{'finished' if out['episode']['finished'] else out['episode'].get('dnf_reason')}"
+           if "episode" in out else ""))
+    return out
+
+
+# --- cached per-episode optimum -----------------------------------------------------------------
+def episode_optimum(env="SilesiaLap", seed=None, config=None, *, params=None, freewheel=None,
+                    settings=None, stop_at=STOP_POINT, replay=True, cache=True, solve=True,
+                    log=print) -> dict:
+    """The cached per-episode optimum (module docstring): a JSON-able dict with J_star [J],
+    J_star_Wh, the known conditions, solver status and times, and the replay (paper's car).
+
+    params: the nominal car (default car); freewheel: its powertrain.freewheel (None: as the
+    car has it). solve=False: raise FileNotFoundError instead of solving a missing entry.
+    """
+    if freewheel is not None:
+        params = (params or CarParams()).replace(freewheel=bool(freewheel))
+    ep = read_episode(env, seed, config, params)
+    fmt = ep["format"]
+    st = settings_for(fmt, **(settings or {}))
+    fw = ep["params"].powertrain.freewheel
+    do_replay = replay and not fw
+    key = cache_key(ep, st, stop_at, do_replay)
+    path = cache_dir(fmt) / f"{key}.json"
+    if cache and path.exists():
+        return json.loads(path.read_text())
+    if not solve:
+        raise FileNotFoundError(f"{path}: no cached per-episode optimum for {fmt} seed {seed}; "
+                                f"run python -m mvm_lab.optimal.episode --format {fmt} "
+                                f"--seeds {seed if seed is not None else 'nominal'}")
+    race = episode_race(ep, stop_at)
+    opt = reference_optimum(race, ep["params"], st, log=log)
+    out = {"format": fmt, "seed": seed, "key": key, "code": CODE_VERSION,
+           "params_hash": params_hash(ep["params"]), "freewheel": bool(fw),
+           "known": ep["known"],
+           "unknown": {k: ep["conditions"][k] for k in ("wind_intensity", "wind_length_m",
+                                                        "gust_seed")},
+           "race": {"lap_length": race.lap_length, "laps": race.laps,
+                    "time_limit": race.time_limit, "stops": list(race.stops),
+                    "wind_speed": race.wind_speed, "wind_from_deg": race.wind_from_deg},
+           "settings": st, "method": opt["method"], "J_star": float(opt["J"]),
+           "J_star_Wh": float(opt["J"]) / WH, "T": float(opt["T"]),
+           "status": opt.get("status"), "success": bool(opt.get("success", True)),
+           "iterations": opt.get("iterations"), "seconds": float(opt["seconds"]),
+           "ipopt_seconds": opt.get("seconds_ipopt"),
+           "dp": opt.get("dp"), "inf_pr": opt.get("inf_pr"), "inf_du": opt.get("inf_du"),
+           "profile": {"x": np.round(opt["x"][::5], 3).tolist(),
+                       "v": np.round(opt["v"][::5], 4).tolist()}}
+    if do_replay:
+        try:
+            out["replay"] = replay_episode(opt, race, ep, log=log)
+        except Exception as e:  # noqa: BLE001 - a failed replay is a result, not a crash
+            out["replay"] = {"error": f"{type(e).__name__}: {e}"}
+    if cache:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(out, default=_json_default))
+        tmp.replace(path)
+    return out
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return str(o)
+
+
+def parse_seeds(text: str) -> list:
+    """'1000-1019', '5,7,9', 'nominal' (None), or a mix: '1000-1002,nominal'."""
+    out = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if part == "nominal":
+            out.append(None)
+        elif "-" in part:
+            a, b = part.split("-")
+            out.extend(range(int(a), int(b) + 1))
+        elif part:
+            out.append(int(part))
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m mvm_lab.optimal.episode", description=(
+        "Per-episode circuit optimum (car and steady wind of the seed's episode), cached."))
+    ap.add_argument("--format", default="SilesiaLap", help="a circuit format or env id")
+    ap.add_argument("--seeds", default="nominal",
+                    help=f"e.g. {HELD_OUT_START}-{HELD_OUT_START + 19}, or nominal")
+    ap.add_argument("--freewheel", action="store_true", help="the car with a freewheel (DP)")
+    ap.add_argument("--car", help="nominal car TOML (default: the default car)")
+    ap.add_argument("--ds", type=float, help="NLP step [m] (default: per format)")
+    ap.add_argument("--no-replay", action="store_true")
+    ap.add_argument("--no-cache", action="store_true", help="solve again, do not write")
+    ap.add_argument("--json", help="write the list of results (without schedules) here")
+    a = ap.parse_args(argv)
+    params = CarParams.from_toml(a.car) if a.car else None
+    rows = []
+    for seed in parse_seeds(a.seeds):
+        t0 = time.perf_counter()
+        r = episode_optimum(a.format, seed, params=params, freewheel=a.freewheel or None,
+                            settings={"ds": a.ds}, replay=not a.no_replay,
+                            cache=not a.no_cache)
+        rp = r.get("replay") or {}
+        k = r["known"]
+        print(f"{r['format']} seed {seed}: J* = {r['J_star_Wh']:.4f} Wh ({r['status']}, "
+              f"{r['seconds']:.1f} s solve) m_driver {k['m_driver']:.1f} c1 {k['c1']:.3f} "
+              f"roll {k['roll_scale']:.3f} V_batt {k['V_batt']:.2f} wind {k['wind_speed']:.2f} "
+              f"m/s from {k['wind_from_deg']:.0f} deg; replay gap "
+              f"{100 * rp.get('gap', math.nan):+.2f} % [{time.perf_counter() - t0:.0f} s]",
+              flush=True)
+        rows.append({kk: vv for kk, vv in r.items() if kk != "profile"} |
+                    {"replay": {kk: vv for kk, vv in rp.items() if kk not in ("V", "M")}})
+    if a.json:
+        Path(a.json).write_text(json.dumps(rows, indent=1, default=_json_default))
+    return 0
+
+
+if __name__ == "__main__":
+    main()
