@@ -53,7 +53,9 @@ FORMATS = STRAIGHT_FORMATS + CIRCUIT_FORMATS
 S_PEAK = 0.10   # [-] Pacejka peak slip of the default tyre (c3 = 7.936, c4 = -10)
 #: names get_baseline accepts; "strong" = the best tuned controller of the format
 BASELINES = ("idle", "full", "constant", "traction", "pulse_glide", "adaptive_cruise",
-             "launch_cruise", "strong")
+             "launch_cruise", "plan_tracker", "strong")
+#: circuit drivers that are not tuned: their parameters are the defaults of their class
+UNTUNED = ("plan_tracker",)
 #: tuned controllers per format (the strong baseline is the best of these)
 TUNED = {"Sprint": ("constant", "traction"), "TimeTrial": ("constant", "traction"),
          "EnergyBudget": ("constant", "traction", "pulse_glide"),
@@ -187,6 +189,10 @@ def _family(name, fmt, decoder):
 
 def _build(name, params_dict, decoder):
     """A Policy from a tuned family's parameter dict."""
+    if name == "plan_tracker":
+        from .plan_tracker import PlanTracker
+
+        return PlanTracker(decoder, **params_dict)
     if decoder.course is not None:
         from .circuit_baselines import build
 
@@ -406,6 +412,14 @@ def get_baseline(name, fmt, params=None, config=None, *, cache_dir=None, tune_mi
     if name == "full":
         return ConstantPolicy(1.0, -1.0, name="full")
     kw = dict(cache_dir=cache_dir, tune_missing=tune_missing, save=save, budget=budget)
+    if name in UNTUNED:
+        if not is_circuit(fmt):
+            raise ValueError(f"baseline = {name!r}: a circuit driver (formats "
+                             f"{', '.join(CIRCUIT_FORMATS)}), not {fmt}")
+        dcfg = dict(cfg, **({"car": params} if params is not None else {}))
+        pol = _build(name, {}, ObsDecoder(dcfg))
+        pol.tuned = {"params": {}}
+        return pol
     if name == "strong":
         best, best_name = None, None
         for fam in TUNED[fmt]:

@@ -42,12 +42,24 @@ mvm_env/Eco-v3:   # a smoother race than the launch ones: larger perturbations a
   learning_rate: 0.005
 
 # Circuits (1909-step laps; a single env steps ~280 steps/s with the residual base on a
-# shared core): 4 directions per update (8 laps, 15 k steps) so a one-lap run gets ~8
-# updates in 1.2e5 steps, about 7-9 min with its evaluations (docs/agents.md, "Circuit
-# baselines"). The base (strong: the best tuned circuit baseline) returns a1 = 0 when it
-# does not brake, so a brake scale > 0 lets the residual brake; voltage only here, as above.
-mvm_env/SilesiaLap-v3:
+# shared core), trained on random conditions (car, wind, gusts: env_kwargs randomize) drawn
+# from a pool of 16 condition seeds, with the base driver's return on the same seed
+# subtracted at each episode's end (mvm_lab.paired: the conditions move a lap's energy by
+# +-10 %, a strategy by tenths of a per cent; the subtraction keeps the objective and
+# removes that noise). The base is the race plan followed closed loop (mvm_lab.plan_tracker:
+# the nominal optimum's speed profile with feed-forward, PI and a schedule term), the best
+# closed-loop rival on held-out conditions (docs/circuit_metrics.md). Voltage only: the
+# circuit bases return a1 = 0 when they do not brake, so any brake correction > 0 brakes, and
+# ARS's perturbations of a linear policy then drag a brake half the time (+4.6 % energy on
+# held-out seeds in a run with brake scale 0.2 on the adaptive cruise).
+# 4 directions per update (8 laps, 15 k steps): a one-lap run gets ~8 updates in 1.2e5 steps.
+mvm_env/SilesiaLap-v3: &ars_circuit
   <<: *ars_default
+  env_kwargs:
+    config: {randomize: true}
+  env_wrapper:
+    - mvm_lab.residual.ResidualWrapper: {base: plan_tracker, scale: [0.2, 0.0]}
+    - mvm_lab.paired.PairedConditions: {pool: 16}
   n_timesteps: !!float 1.2e5
   n_delta: 4
   n_top: 2
@@ -55,17 +67,10 @@ mvm_env/SilesiaLap-v3:
   learning_rate: 0.005
 
 mvm_env/SilesiaStop-v3:
-  <<: *ars_default
-  n_timesteps: !!float 1.2e5
-  n_delta: 4
-  n_top: 2
-  delta_std: 0.01
-  learning_rate: 0.005
+  <<: *ars_circuit
 
 mvm_env/SilesiaRace-v3:   # 21000-step races: 2 directions, 4 races per update (hours)
-  <<: *ars_default
+  <<: *ars_circuit
   n_timesteps: !!float 1e6
   n_delta: 2
   n_top: 1
-  delta_std: 0.01
-  learning_rate: 0.005

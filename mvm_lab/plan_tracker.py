@@ -1,0 +1,135 @@
+"""The race plan followed closed loop: a driver that tracks the nominal optimum's speed profile.
+
+A team computes the optimum for the nominal car before the race (``mvm_lab.optimal``) and the
+driver follows its speed over the lap (docs/race_plan.md). On the day the car, the wind and the
+gusts differ, so the driver closes the loop (``PlanTracker``):
+
+* reference: v_ref = v*(x + v dt / 2) (1 + k_t lag), where lag = t - t*(x) T_plan / T* [s] is
+  how far the car is behind the plan's clock (the plan stretched to finish ``margin`` s
+  before the limit: T_plan = T_limit - margin), so a head wind that costs time raises the
+  reference until the car is back on schedule;
+* voltage: the plan's own voltage V*(x) where it drives (feed-forward, 0 where it coasts or
+  brakes), plus a PI on v_ref - v (kp [V s/m], ki [V/m]): the integral learns the day's
+  offset (more drag, a heavier driver, a weaker battery);
+* corners and stops: the shared limits of ``mvm_lab.circuit_baselines.CircuitPolicy`` (the
+  grip-limited corner speed and the stop manoeuvre), so a plan made for a grippy day does
+  not take a wet corner at its speed and a stop is always made.
+
+The plan (x, v*, t*, V*) is the nominal optimum of the race the env poses
+(``mvm_lab.optimal.env_race``), solved once per format, track and car and cached in
+``mvm_lab/cache/plans`` (``plan_for``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .circuit_baselines import K_TRACTION, CircuitPolicy, _col
+
+PLAN_DIR = Path(__file__).resolve().parent / "cache" / "plans"
+PLAN_VERSION = "plan-1"
+PLAN_DS = 2.0            # [m] NLP step of the plan (refinement 2 -> 1 m: < 0.01 %)
+
+
+def plan_key(config: dict, params=None) -> str:
+    """The plan's name: the env's task (format, track, laps, zone, limit) and the car."""
+    from .optimal.episode import _task_key, params_hash
+    from .optimal.env_race import env_setup
+
+    setup, _ = env_setup(dict(config))
+    from mvm_env import CarParams
+
+    blob = {"task": _task_key(setup), "params": params_hash(params or CarParams()),
+            "ds": PLAN_DS, "code": PLAN_VERSION}
+    return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def plan_for(config: dict, params=None, solve=True, log=print) -> dict:
+    """The nominal optimum's plan {x, v, t, V} [m, m/s, s, V] of the env's race (cached)."""
+    from mvm_env import CarParams
+
+    params = params or CarParams()
+    fmt = dict(config).get("format", "SilesiaLap")
+    path = PLAN_DIR / f"{fmt}_{plan_key(config, params)}.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    if not solve:
+        raise FileNotFoundError(f"{path}: no cached plan; python -m mvm_lab.plan_tracker "
+                                f"--format {fmt}")
+    from .optimal.env_race import race_from_env
+    from .optimal.episode import reference_optimum, settings_for
+
+    race = race_from_env(dict(config))
+    st = settings_for(fmt, ds=PLAN_DS)
+    opt = reference_optimum(race, params, st, log=log)
+    drive = np.asarray(opt["I"]) > 1e-3
+    plan = {"format": fmt, "J_star_Wh": float(opt["Wh"]), "T": float(opt["T"]),
+            "method": opt["method"], "x": np.round(opt["x"], 4).tolist(),
+            "v": np.round(opt["v"], 5).tolist(), "t": np.round(opt["t"], 4).tolist(),
+            "V": np.round(np.where(drive, opt["V"], 0.0), 4).tolist()}
+    PLAN_DIR.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(plan))
+    return plan
+
+
+class PlanTracker(CircuitPolicy):
+    """Track the plan's speed with its feed-forward voltage, a PI and a schedule term."""
+
+    def __init__(self, decoder, plan: dict | None = None, kp=8.0, ki=1.0, k_t=0.05,
+                 margin=0.5, k_ff=1.0, c_grip=0.6, a_stop=0.2, s_stop=20.0,
+                 name="plan_tracker"):
+        super().__init__(decoder, c_grip=c_grip, a_stop=a_stop, s_stop=s_stop)
+        plan = plan or plan_for(decoder.config, decoder.params)
+        self.x = np.asarray(plan["x"], float)
+        self.v_plan = np.asarray(plan["v"], float)
+        T_lim = float(decoder.task.time_limit)
+        t = np.asarray(plan["t"], float)
+        self.t_plan = t * (T_lim - margin) / t[-1]
+        self.V_plan = np.asarray(plan["V"], float)
+        self.xm = 0.5 * (self.x[1:] + self.x[:-1])
+        self.kp, self.ki, self.k_t, self.k_ff = kp, ki, k_t, k_ff
+        self.margin = margin
+        self.name = name
+
+    def act(self, obs):
+        n = len(obs)
+        d = self.dec(obs)
+        st = self._rows(d, n, i=0.0)
+        x, v = d["x"], d["v"]
+        lag = d["t"] - np.interp(x, self.x, self.t_plan)
+        v_ref = np.interp(x + 0.5 * v * self.dt, self.x, self.v_plan)
+        v_ref = v_ref * (1.0 + _col(self.k_t, n) * np.clip(lag, -5.0, 20.0))
+        cap, brake, final = self.limits(d, n)
+        v_ref = np.minimum(v_ref, cap)
+        V_ff = _col(self.k_ff, n) * np.interp(x, self.xm, self.V_plan)
+        e = v_ref - v
+        integ = np.clip(st["i"] + _col(self.ki, n) * e * self.dt, -self.V_max, self.V_max)
+        V = V_ff + integ + _col(self.kp, n) * e
+        V_cap = 20.0 + K_TRACTION * v
+        st["i"] = integ
+        V = np.clip(np.minimum(V, np.maximum(V_cap, V_ff)), 0.0, self.V_max)
+        V = np.where((brake > 0.0) | final, 0.0, V)
+        return self.action(V, brake)
+
+
+def main(argv=None):
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m mvm_lab.plan_tracker",
+                                 description="Solve and cache the nominal plan of a circuit "
+                                             "format (the plan_tracker's reference).")
+    ap.add_argument("--format", nargs="+", default=["SilesiaLap", "SilesiaStop"])
+    a = ap.parse_args(argv)
+    for fmt in a.format:
+        p = plan_for({"format": fmt})
+        print(f"{fmt}: plan J* = {p['J_star_Wh']:.3f} Wh, T = {p['T']:.2f} s, "
+              f"{len(p['x'])} nodes ({p['method']})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
