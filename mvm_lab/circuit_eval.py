@@ -45,7 +45,8 @@ from .policy import BasePolicy, FunctionPolicy, ObsDecoder, SchedulePolicy
 MIN_HEADROOM = 0.02                      # NS_c only where (J_ac - J*_c) / J*_c >= this
 CIRCUIT_BASELINES = ("constant", "adaptive_cruise", "launch_cruise", "pulse_glide")
 OPEN_LOOP = "open_loop"                  # the nominal optimum's schedule, open loop
-DEFAULT_RIVALS = CIRCUIT_BASELINES + (OPEN_LOOP,)
+PLAN = "plan_tracker"                    # the nominal optimum's speed profile, closed loop
+DEFAULT_RIVALS = CIRCUIT_BASELINES + (OPEN_LOOP, PLAN)
 
 
 # --- metrics -----------------------------------------------------------------------------------
@@ -108,9 +109,12 @@ def open_loop_policy(fmt, params=None, config=None, **optimum_kw) -> BasePolicy:
     return SchedulePolicy(rp["V"], rp["M"], dec.control_dt, dec, name=OPEN_LOOP)
 
 
-def resolve(spec, fmt, params=None, config=None, tune_missing=False) -> BasePolicy:
+def resolve(spec, fmt, params=None, config=None, tune_missing=False,
+            which="final") -> BasePolicy:
     """A policy from: a Policy, a callable obs -> action, a baseline name, ``open_loop``, an
-    SB3 model .zip (no VecNormalize) or a run folder (``mvm_lab.registry``)."""
+    SB3 model .zip (no VecNormalize) or a run folder (``mvm_lab.registry``; ``which`` model:
+    the final one by default, since a run on random conditions picks its "best" by single
+    noisy evaluation episodes)."""
     if isinstance(spec, BasePolicy) or (hasattr(spec, "reset") and callable(spec)):
         return spec
     if callable(spec):
@@ -127,7 +131,7 @@ def resolve(spec, fmt, params=None, config=None, tune_missing=False) -> BasePoli
         return _sb3_zip(spec)
     from .registry import load_sb3_policy
 
-    return load_sb3_policy(spec, fmt=fmt)
+    return load_sb3_policy(spec, which=which, fmt=fmt)
 
 
 # --- the harness -------------------------------------------------------------------------------
@@ -186,9 +190,10 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
         NS = ns_c(res["J"], J_ac, J_star, min_headroom)
         res["G"], res["NS"] = G, NS
         g, n = summarize(G, n_boot), summarize(NS, n_boot)
+        over = summarize((res["J"] - J_star) / J_star, n_boot)
         fin = res["finished"]
         rows.append({"policy": name, "episodes": len(seeds),
-                     "finish_rate": float(fin.mean()), "G_c": g, "NS_c": n,
+                     "finish_rate": float(fin.mean()), "G_c": g, "NS_c": n, "overspend": over,
                      "signed_gap_mean": float(np.nanmean((res["J"] - J_star) / J_star))
                      if fin.any() else math.nan,
                      "energy_Wh_mean": float(np.nanmean(res["J"])) if fin.any() else math.nan,
@@ -235,14 +240,16 @@ def table(result: dict) -> str:
              f"{result['J_star_range'][0]:.3f}-{result['J_star_range'][1]:.3f}); NS_c on "
              f"{result['ns_eligible']} episodes with headroom >= "
              f"{100 * result['min_headroom']:.0f} %", "",
-             "| policy | finish | mean G_c % [95 % CI] | IQM G_c % [95 % CI] | n | "
-             "mean NS_c [95 % CI] | n | energy Wh |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| policy | finish | mean G_c % [95 % CI] | IQM G_c % [95 % CI] | "
+             "mean (J - J*_c) / J*_c % [95 % CI] | n | mean NS_c [95 % CI] | "
+             "IQM NS_c [95 % CI] | n | energy Wh |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
-        g, n = r["G_c"], r["NS_c"]
+        g, n, o = r["G_c"], r["NS_c"], r["overspend"]
         e = r["energy_Wh_mean"]
         lines.append(f"| {r['policy']} | {100 * r['finish_rate']:.0f} % | {_ci(g, 'mean')} | "
-                     f"{_ci(g, 'iqm')} | {g['n']} | {_ci(n, 'mean', 1.0, '{:.3f}')} | "
+                     f"{_ci(g, 'iqm')} | {_ci(o, 'mean')} | {g['n']} | "
+                     f"{_ci(n, 'mean', 1.0, '{:.3f}')} | {_ci(n, 'iqm', 1.0, '{:.3f}')} | "
                      f"{n['n']} | {'-' if not math.isfinite(e) else f'{e:.3f}'} |")
     for k, v in result.get("notes", {}).items():
         lines.append(f"\n({k}: {v})")
