@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from . import conditions
-from .params import CarParams, ParameterError, Range, _check_scalar, _f
+from .params import (BUILTIN_CARS, CarParams, ParameterError, Range, _check_scalar, _f,
+                     load_car)
 from .physics.step_size import H_MIN
 from .tasks import CIRCUIT_FORMATS, FORMATS, RaceFormat, RewardWeights, get_format
 
@@ -72,7 +73,8 @@ class EnvConfig:
                              "an action is held this long")
     physics_dt: float | None = _opt(None, "s", Range(H_MIN, 10.0), "fixed RK4 step",
                                     none="chosen per step")
-    car: object = _opt(None, "-", "car", "CarParams or a TOML car file", none="the default car")
+    car: object = _opt(None, "-", "car", "shipped car or TOML file",
+                      none="the default car")   # names: params.BUILTIN_CARS
     randomize: bool = _opt(False, "-", "bool", "draw a car from randomize_ranges at reset")
     randomize_ranges: tuple = _opt(tuple(RANDOMIZE_RANGES.items()), "-", "ranges",
                                    "uniform; None: fixed")
@@ -150,15 +152,16 @@ def default_config() -> dict:
 
 
 def car_params(car) -> CarParams:
-    """config["car"] -> CarParams: a CarParams, a path to a TOML car file, or None (default)."""
-    if car is None:
-        return CarParams()
-    if isinstance(car, CarParams):
-        return car
-    if isinstance(car, (str, Path)):
-        return CarParams.from_toml(car)
-    raise ValueError(f"config['car'] = {car!r}: must be a CarParams, a path to a TOML car "
-                     "file, or None (the default car)")
+    """config["car"] -> CarParams: a CarParams, a shipped car's name (``params.BUILTIN_CARS``:
+    "default", "freewheel"), a path to a TOML car file, or None (the default car)."""
+    try:
+        return load_car(car)
+    except ParameterError:
+        if isinstance(car, (CarParams, str, Path)) or car is None:
+            raise                    # the file's or the name's own error
+        raise ValueError(f"config['car'] = {car!r}: must be a CarParams, a path to a TOML car "
+                         f"file, a shipped car's name ({', '.join(BUILTIN_CARS)}), or None "
+                         "(the default car)") from None
 
 
 # --- the rules ---------------------------------------------------------------------------------
@@ -327,7 +330,8 @@ def _wind_ranges(path, value) -> tuple:
 
 
 # --- the docstring table -------------------------------------------------------------------------
-_ALLOWED = {"bool": "True, False", "car": "CarParams, path", "ranges": "name -> (lo, hi) or None",
+_ALLOWED = {"bool": "True, False", "car": "CarParams, name, path",
+            "ranges": "name -> (lo, hi) or None",
             "weights": "part -> >= 0", "track": "Track, name, path", "laps": "[1, 1000]",
             "stop_zone": "(start, end) m", "wind": "dict", "wind_ranges":
             "name -> (lo, hi) or None"}

@@ -227,7 +227,7 @@ class MVMRaceEnv(Configured, gym.Env):
     | format | 'Sprint' | a name in tasks.FORMATS | race format (or a RaceFormat) |
     | control_dt | 0.1 | (0, 10] s | an action is held this long |
     | physics_dt | None | [1e-06, 10] s, None | fixed RK4 step (None: chosen per step) |
-    | car | None | CarParams, path, None | CarParams or a TOML car file (None: the default car) |
+    | car | None | CarParams, name, path, None | shipped car or TOML file (None: the default car) |
     | randomize | False | True, False | draw a car from randomize_ranges at reset |
     | randomize_ranges | RANDOMIZE_RANGES | name -> (lo, hi) or None | uniform; None: fixed |
     | reward_weights | {} | part -> >= 0 | overrides of the format's weights |

@@ -708,6 +708,43 @@ class CarParams:
         return "\n".join(lines) + "\n"
 
 
+#: cars shipped with the package, by name (``load_car``): "default" is ``CarParams()``; the
+#: others are TOML files in mvm_env/data/cars/<name>.toml (keys missing keep the defaults)
+BUILTIN_CARS = ("default", "freewheel")
+_CAR_DIR = Path(__file__).resolve().parent / "data" / "cars"
+
+
+def builtin_car_path(name: str) -> Path:
+    """The TOML file of a shipped car (not "default", which has none)."""
+    if name not in BUILTIN_CARS or name == "default":
+        raise ParameterError(f"car = {name!r}: no shipped car file (shipped cars: "
+                             f"{', '.join(BUILTIN_CARS)})")
+    return _CAR_DIR / f"{name}.toml"
+
+
+def load_car(car=None) -> "CarParams":
+    """A car from what a config or a command line gives: None or "default" (the default car),
+    a CarParams, the name of a shipped car (``BUILTIN_CARS``, e.g. "freewheel": the default car
+    with a freewheel) or the path of a TOML car file. A name wins over a file of that name in
+    the working folder (as for tracks); give "./freewheel" for the file."""
+    if car is None:
+        return CarParams()
+    if isinstance(car, CarParams):
+        return car
+    if isinstance(car, str) and car in BUILTIN_CARS:
+        return CarParams() if car == "default" else CarParams.from_toml(builtin_car_path(car))
+    if isinstance(car, (str, Path)):
+        if not Path(car).exists() and "/" not in str(car) and not str(car).endswith(".toml"):
+            close = difflib.get_close_matches(str(car), BUILTIN_CARS, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ParameterError(f"car = {car!r}: neither a shipped car{hint} (shipped: "
+                                 f"{', '.join(BUILTIN_CARS)}) nor a TOML car file")
+        return CarParams.from_toml(car)
+    raise ParameterError(f"car = {car!r}: must be a CarParams, the name of a shipped car "
+                         f"({', '.join(BUILTIN_CARS)}), a path to a TOML car file, or None "
+                         "(the default car)")
+
+
 def _unknown(key, valid):
     close = difflib.get_close_matches(key, valid, n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import CarParams
+from .params import CarParams, load_car
 from .physics import N_STATE, OUTPUT_NAMES, STATE_NAMES, evaluate, pack, run_schedule
 from .physics.step_size import H_MIN
 from .physics import layout as L
@@ -313,7 +313,8 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s]")
     ap.add_argument("--voltage", type=float, default=None, help="supply voltage [V] (V_batt)")
     ap.add_argument("--brake", type=float, default=0.0, help="braking torque [N*m]")
-    ap.add_argument("--car", default=None, help="car parameter file (TOML)")
+    ap.add_argument("--car", default=None,
+                    help="car parameter file (TOML) or a shipped car's name (default, freewheel)")
     ap.add_argument("--i12", type=float, default=None, help="override the gear ratio")
     ap.add_argument("--csv", default=None, help="write the telemetry to this CSV file")
     ap.add_argument("--track", default=None,
@@ -321,7 +322,7 @@ def main(argv=None):
     ap.add_argument("--paper", action="store_true",
                     help="the paper's model forms (IX, R_batt on the full current)")
     args = ap.parse_args(argv)
-    params = CarParams.from_toml(args.car) if args.car else CarParams()
+    params = load_car(args.car)
     if args.paper:
         params = params.replace(body="paper", battery="paper")
     if args.i12 is not None:

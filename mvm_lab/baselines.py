@@ -447,14 +447,15 @@ def main(argv=None):
                                  description="tune and cache the baselines of a format")
     ap.add_argument("--format", default="all", choices=FORMATS + ("all", "circuits"),
                     help="a format; all: every format; circuits: the three circuit formats")
-    ap.add_argument("--car", help="car parameter TOML (default: the default car)")
+    ap.add_argument("--car", help="car parameter TOML or a shipped car: default, freewheel "
+                         "(mvm_env/data/cars; default: the default car)")
     ap.add_argument("--budget", default="default", choices=list(BUDGETS))
     ap.add_argument("--retune", action="store_true",
                     help="tune again; keep the better of the cached and the new tuning")
     a = ap.parse_args(argv)
-    from mvm_env import CarParams
+    from mvm_env.params import load_car
 
-    params = CarParams.from_toml(a.car) if a.car else None
+    params = load_car(a.car) if a.car else None
     fmts = {"all": FORMATS, "circuits": CIRCUIT_FORMATS}.get(a.format, (a.format,))
     for fmt in fmts:
         for fam in TUNED[fmt]:

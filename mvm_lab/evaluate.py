@@ -31,7 +31,8 @@ def build_parser():
                     help="episodes per policy (default 1, or 20 with --randomize)")
     ap.add_argument("--seed", type=int, default=0, help="first episode seed")
     ap.add_argument("--randomize", action="store_true", help="randomised cars (domain rand.)")
-    ap.add_argument("--car", help="car parameter TOML (default: the default car)")
+    ap.add_argument("--car", help="car parameter TOML or a shipped car: default, freewheel "
+                         "(mvm_env/data/cars; default: the default car)")
     ap.add_argument("--which", default="best", help="model of a run: best, final, checkpoint")
     ap.add_argument("--out", default=None, help="output folder (default eval/<format>)")
     ap.add_argument("--no-plot", action="store_true", help="skip the matplotlib plots")
@@ -53,9 +54,9 @@ def main(argv=None) -> int:
     try:
         params = None
         if a.car:
-            from mvm_env import CarParams
+            from mvm_env.params import load_car
 
-            params = CarParams.from_toml(a.car)
+            params = load_car(a.car)
         specs = list(a.compare or []) + ([a.policy] if a.policy else [])
         fmt = format_of(a.format) if a.format else None
         if a.gear_sweep:

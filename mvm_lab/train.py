@@ -37,7 +37,9 @@ def build_parser():
     ap.add_argument("--n-envs", type=int, default=None, help="parallel cars (YAML default)")
     ap.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY=VALUE",
                     help="overrides of mvm_lab/hyperparams/<algo>.yml")
-    ap.add_argument("--car", default=None, help="car parameter TOML (default: the default car)")
+    ap.add_argument("--car", default=None,
+                    help="car parameter TOML or a shipped car: default, freewheel "
+                         "(mvm_env/data/cars; default: the default car)")
     ap.add_argument("--out", default="logs", help="root of the run folders")
     ap.add_argument("--resume", action="store_true",
                     help="continue the latest run of this algo/env from its last checkpoint")
@@ -63,9 +65,9 @@ def main(argv=None) -> int:
         overrides = parse_overrides(a.hyperparams)
         params = None
         if a.car:
-            from mvm_env import CarParams
+            from mvm_env.params import load_car
 
-            params = CarParams.from_toml(a.car)   # validates the file now, not mid-training
+            params = load_car(a.car)   # validates the file (or name) now, not mid-training
         cmd = "python train.py " + " ".join(shlex.quote(x) for x in (argv or sys.argv[1:]))
         t0 = time.perf_counter()
         run = train(a.algo, env_id, out=a.out, timesteps=a.timesteps, seed=a.seed,

@@ -382,13 +382,20 @@ def main(argv=None):
                     "python -m mvm_lab.optimal.episode)")
     ap.add_argument("--ds", type=float, default=1.0, help="NLP step [m]")
     ap.add_argument("--refine", action="store_true", help="also solve on ds/2 (and 2 ds)")
-    ap.add_argument("--freewheel", action="store_true", help="the reduced model's freewheel car")
+    ap.add_argument("--freewheel", action="store_true",
+                    help="the reduced model's freewheel car WITHOUT the rotor's spin-up cost: "
+                         "a lower bound, not a reference (that is python -m "
+                         "mvm_lab.optimal.freewheel, the DP with the spin-up)")
     ap.add_argument("--no-replay", action="store_true")
     ap.add_argument("--json", help="write the summary to this file")
     a = ap.parse_args(argv)
     spec = ISSUE_TABLE_SPECS[a.race]
     car = QSCar.from_params(freewheel=a.freewheel)
     summary = {"race": spec.name, "freewheel": a.freewheel}
+    if a.freewheel:     # no spin-up cost in this NLP: below what the full model pays
+        summary["reference"] = False
+        print("note: --freewheel has no spin-up cost (not a reference); the freewheel "
+              "reference is python -m mvm_lab.optimal.freewheel", flush=True)
     if a.refine:
         rs = refine(spec, car, (2 * a.ds, a.ds, a.ds / 2))
         best = rs[-1]
