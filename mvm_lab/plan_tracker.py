@@ -11,6 +11,11 @@ gusts differ, so the driver closes the loop (``PlanTracker``):
 * voltage: the plan's own voltage V*(x) where it drives (feed-forward, 0 where it coasts or
   brakes), plus a PI on v_ref - v (kp [V s/m], ki [V/m]): the integral learns the day's
   offset (more drag, a heavier driver, a weaker battery);
+* the pace floor, over the last ``floor_frac`` of the race: v_ref >= f_floor x distance
+  left / time left (less the stop's reserve t_res while a stop is due, and the margin). It
+  binds only once the car has fallen behind what it needs to finish (the plan's own speed
+  stays above 0.9 of its mean pace), so a late gust cannot make the car miss the limit;
+  earlier the schedule term alone keeps time (a floor from the start would force the launch);
 * corners and stops: the shared limits of ``mvm_lab.circuit_baselines.CircuitPolicy`` (the
   grip-limited corner speed and the stop manoeuvre), so a plan made for a grippy day does
   not take a wet corner at its speed and a stop is always made.
@@ -80,8 +85,9 @@ class PlanTracker(CircuitPolicy):
     """Track the plan's speed with its feed-forward voltage, a PI and a schedule term."""
 
     def __init__(self, decoder, plan: dict | None = None, kp=8.0, ki=1.0, k_t=0.05,
-                 margin=0.5, k_ff=1.0, c_grip=0.6, a_stop=0.2, s_stop=20.0,
-                 name="plan_tracker"):
+                 margin=0.5, k_ff=1.0, f_floor=0.9, floor_frac=0.25, t_res=20.0, c_grip=0.6,
+                 a_stop=0.2,
+                 s_stop=20.0, name="plan_tracker"):
         super().__init__(decoder, c_grip=c_grip, a_stop=a_stop, s_stop=s_stop)
         plan = plan or plan_for(decoder.config, decoder.params)
         self.x = np.asarray(plan["x"], float)
@@ -92,7 +98,8 @@ class PlanTracker(CircuitPolicy):
         self.V_plan = np.asarray(plan["V"], float)
         self.xm = 0.5 * (self.x[1:] + self.x[:-1])
         self.kp, self.ki, self.k_t, self.k_ff = kp, ki, k_t, k_ff
-        self.margin = margin
+        self.margin, self.f_floor, self.t_res = margin, f_floor, t_res
+        self.x_floor = floor_frac * float(decoder.task.distance)
         self.name = name
 
     def act(self, obs):
@@ -103,6 +110,9 @@ class PlanTracker(CircuitPolicy):
         lag = d["t"] - np.interp(x, self.x, self.t_plan)
         v_ref = np.interp(x + 0.5 * v * self.dt, self.x, self.v_plan)
         v_ref = v_ref * (1.0 + _col(self.k_t, n) * np.clip(lag, -5.0, 20.0))
+        t_left = self.t_left(d, n, self.t_res) - self.margin
+        floor = _col(self.f_floor, n) * d["x_remaining"] / np.maximum(t_left, 1.0)
+        v_ref = np.where(d["x_remaining"] < self.x_floor, np.maximum(v_ref, floor), v_ref)
         cap, brake, final = self.limits(d, n)
         v_ref = np.minimum(v_ref, cap)
         V_ff = _col(self.k_ff, n) * np.interp(x, self.xm, self.V_plan)
