@@ -190,8 +190,10 @@ def _family(name, fmt, decoder):
 def _build(name, params_dict, decoder):
     """A Policy from a tuned family's parameter dict."""
     if name == "plan_tracker":
-        from .plan_tracker import PlanTracker
+        from .plan_tracker import PlanTracker, freewheel_tracker
 
+        if decoder.params.powertrain.freewheel:
+            return freewheel_tracker(decoder, **params_dict)
         return PlanTracker(decoder, **params_dict)
     if decoder.course is not None:
         from .circuit_baselines import build

@@ -22,7 +22,8 @@ gusts differ, so the driver closes the loop (``PlanTracker``):
 
 The plan (x, v*, t*, V*) is the nominal optimum of the race the env poses
 (``mvm_lab.optimal.env_race``), solved once per format, track and car and cached in
-``mvm_lab/cache/plans`` (``plan_for``).
+``mvm_lab/cache/plans`` (``plan_for``). A freewheel car follows its own plan, the DP's
+pulses and glides, with ``mvm_lab.optimal.freewheel.ScheduleDriver`` (``freewheel_tracker``).
 """
 
 from __future__ import annotations
@@ -124,6 +125,16 @@ class PlanTracker(CircuitPolicy):
         V = np.clip(np.minimum(V, np.maximum(V_cap, V_ff)), 0.0, self.V_max)
         V = np.where((brake > 0.0) | final, 0.0, V)
         return self.action(V, brake)
+
+
+def freewheel_tracker(decoder, **kw):
+    """The freewheel car's plan followed closed loop: its DP optimum (the pulses and glides,
+    ``mvm_lab.optimal.freewheel``) driven by the pulse-and-glide ``ScheduleDriver`` with the
+    windy-day settings (1.5 s in hand, twice the catch-up). Solved when built (~10 s)."""
+    from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
+
+    res = reference(decoder.format, decoder.params, config=decoder.config)
+    return ScheduleDriver(res, decoder, **{**WINDY_DRIVER, **kw, "name": "plan_tracker"})
 
 
 def main(argv=None):

@@ -10,7 +10,7 @@ has no spin-up cost.
 
 The races are the env's own formats (``env_spec``): SilesiaLap, SilesiaStop, SilesiaRace with
 the track's length (1319.695 m a lap), the env's time limit and, for a stop zone, a stop at
-``STOP_IN_ZONE`` metres into it (the DP needs a point; the env accepts any in the zone).
+``env_race.stop_point`` (the DP needs a point; the env accepts any in the zone).
 
 Replay (``ScheduleDriver``): a pulse-and-glide driver on the env's observation that follows
 the DP's schedule: where the optimum drives (coupled, current > 0) a feed-forward of its
@@ -39,7 +39,6 @@ from .circuit_spec import CircuitRace
 from .qs import C_I12, C_R, DP, DPResult, QSCar, spin_down_time
 
 FORMATS = ("SilesiaLap", "SilesiaStop", "SilesiaRace")
-STOP_IN_ZONE = 30.0     # [m] into the stop zone: where the DP stops (the zone is 50 m long)
 V_ON = 1e-3             # [A] a step drives if the optimum's current exceeds this
 #: the replay driver on randomised windy seeds: a drawn car and a head wind put it behind
 #: the nominal schedule, so it keeps 1.5 s in hand and catches up twice as hard (SilesiaLap,
@@ -54,24 +53,12 @@ def qs_car(params: CarParams | None = None) -> QSCar:
 
 
 def env_spec(fmt: str, config: dict | None = None) -> CircuitRace:
-    """The env format ``fmt`` as a CircuitRace: laps of the env's track length within the
-    env's time limit, from rest at the lap line; a stop zone becomes a stop STOP_IN_ZONE m
-    into it."""
-    from mvm_env.fleet import resolve_config
+    """The env format ``fmt`` as a CircuitRace (``env_race.race_from_env``: the env's track
+    length, laps, time limit, from rest at the lap line; a stop zone's stop at its end less
+    the margin, where the paper car's reference stops too)."""
+    from .env_race import race_from_env
 
-    setup = resolve_config({**dict(config or {}), "format": fmt})
-    task = setup.task
-    course = task.course
-    if course is None:
-        raise ValueError(f"format {fmt!r} is not a circuit format ({', '.join(FORMATS)})")
-    zone = course.stop_zone
-    stops = () if zone is None else (min(zone[0] + STOP_IN_ZONE, zone[1] - 5.0),)
-    track = (setup.config.track or "silesia_ring_2025")
-    if not isinstance(track, str):
-        raise ValueError("env_spec: only a builtin track or a track file (a Track object has "
-                         "no name the DP's course can load)")
-    return CircuitRace(fmt, laps=int(course.laps), lap_length=float(course.track.length),
-                       time_limit=float(task.time_limit), stops=stops, track=track)
+    return race_from_env(fmt, config, name=fmt)
 
 
 def reference(fmt: str, params: CarParams | None = None, dv=0.05, ds=1.0,
