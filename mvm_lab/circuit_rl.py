@@ -38,12 +38,26 @@ def finished_runs(out, algo, env_id) -> dict:
     return runs
 
 
+def with_base(algo, env_id, base) -> dict:
+    """Hyperparameter overrides that put the residual on ``base`` (a baseline name)."""
+    from .sb3_factory import RESIDUAL, entries, load_hyperparams
+
+    hp = load_hyperparams(algo, env_id)
+    wrappers = [{n: (dict(kw, base=base) if n == RESIDUAL else kw)}
+                for n, kw in entries(hp.get("env_wrapper"))]
+    if not any(RESIDUAL in w for w in wrappers):
+        raise ValueError(f"--base {base}: the {algo} entry of {env_id} has no residual wrapper")
+    return {"env_wrapper": wrappers}
+
+
 def train_seeds(fmt, seeds, *, algo="ars", out="runs/circuit_rl", car=None, timesteps=None,
-                log=print) -> dict:
-    """Train (or reuse) one run per seed; {seed: run folder}."""
+                base=None, log=print) -> dict:
+    """Train (or reuse) one run per seed; {seed: run folder}. base: the residual's base
+    instead of the hyperparameter file's (e.g. pulse_glide for the freewheel car)."""
     from .sb3_factory import resolve_env_id, train
 
     env_id = resolve_env_id(fmt)
+    overrides = with_base(algo, env_id, base) if base else None
     done = finished_runs(out, algo, env_id)
     for s in seeds:
         if s in done:
@@ -51,6 +65,7 @@ def train_seeds(fmt, seeds, *, algo="ars", out="runs/circuit_rl", car=None, time
             continue
         t0 = time.perf_counter()
         run = train(algo, env_id, out=out, seed=s, car_path=car, timesteps=timesteps,
+                    overrides=overrides,
                     command=f"python -m mvm_lab.circuit_rl --format {fmt} --seeds {s}")
         log(f"[{fmt}] seed {s}: trained in {time.perf_counter() - t0:.0f} s -> {run}")
         done[s] = run
@@ -82,6 +97,8 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
     ap.add_argument("--car", help="car TOML (e.g. the freewheel car); default: the default car")
     ap.add_argument("--timesteps", type=int, help="per run (default: the hyperparameter file)")
+    ap.add_argument("--base", help="the residual's base driver instead of the file's "
+                                   "(plan_tracker); e.g. pulse_glide for the freewheel car")
     ap.add_argument("--eval-seeds", help=f"held-out seeds, e.g. {HELD_OUT_START}-"
                                          f"{HELD_OUT_START + 19} (default: 20 from there)")
     ap.add_argument("--out", default="runs/circuit_rl")
@@ -89,17 +106,17 @@ def main(argv=None):
     ap.add_argument("--solve-missing", action="store_true",
                     help="solve per-episode optima missing from the cache")
     a = ap.parse_args(argv)
-    from mvm_env import CarParams
-
     from .sb3_factory import resolve_env_id
 
-    params = CarParams.from_toml(a.car) if a.car else None
+    from mvm_env.params import load_car
+
+    params = load_car(a.car) if a.car else None
     env_id = resolve_env_id(a.format)
     if a.eval_only:
         runs = {s: r for s, r in finished_runs(a.out, a.algo, env_id).items() if s in a.seeds}
     else:
         runs = train_seeds(a.format, a.seeds, algo=a.algo, out=a.out, car=a.car,
-                           timesteps=a.timesteps)
+                           timesteps=a.timesteps, base=a.base)
     if not runs:
         raise SystemExit(f"no finished {a.algo} runs for {env_id} under {a.out}")
     seeds = (parse_seeds(a.eval_seeds) if a.eval_seeds else
