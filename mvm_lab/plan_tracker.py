@@ -16,9 +16,11 @@ gusts differ, so the driver closes the loop (``PlanTracker``):
   binds only once the car has fallen behind what it needs to finish (the plan's own speed
   stays above 0.9 of its mean pace), so a late gust cannot make the car miss the limit;
   earlier the schedule term alone keeps time (a floor from the start would force the launch);
-* corners and stops: the shared limits of ``mvm_lab.circuit_baselines.CircuitPolicy`` (the
-  grip-limited corner speed and the stop manoeuvre), so a plan made for a grippy day does
-  not take a wet corner at its speed and a stop is always made.
+* corners: the grip-limited corner speed of ``mvm_lab.circuit_baselines.CircuitPolicy``, so a
+  plan made for a grippy day does not take a wet corner at its speed;
+* stops: the plan's own speed into the stop (it coasts and brakes where the optimum does, to
+  the plan's stop point), a creep over its last metres, and a final brake to rest inside the
+  zone, so a stop is always made.
 
 The plan (x, v*, t*, V*) is the nominal optimum of the race the env poses
 (``mvm_lab.optimal.env_race``), solved once per format, track and car and cached in
@@ -34,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .circuit_baselines import K_TRACTION, CircuitPolicy, _col
+from .circuit_baselines import BRAKE_FINAL, K_TRACTION, V_FINAL, CircuitPolicy, _col
 
 PLAN_DIR = Path(__file__).resolve().parent / "cache" / "plans"
 PLAN_VERSION = "plan-1"
@@ -101,6 +103,12 @@ class PlanTracker(CircuitPolicy):
         self.kp, self.ki, self.k_t, self.k_ff = kp, ki, k_t, k_ff
         self.margin, self.f_floor, self.t_res = margin, f_floor, t_res
         self.x_floor = floor_frac * float(decoder.task.distance)
+        zone = decoder.course.stop_zone
+        self.s_plan = 0.0
+        if zone is not None:
+            from .optimal.env_race import stop_point
+
+            self.s_plan = stop_point(zone) - float(zone[0])   # the plan's stop, into the zone
         self.name = name
 
     def act(self, obs):
@@ -114,17 +122,37 @@ class PlanTracker(CircuitPolicy):
         t_left = self.t_left(d, n, self.t_res) - self.margin
         floor = _col(self.f_floor, n) * d["x_remaining"] / np.maximum(t_left, 1.0)
         v_ref = np.where(d["x_remaining"] < self.x_floor, np.maximum(v_ref, floor), v_ref)
-        cap, brake, final = self.limits(d, n)
-        v_ref = np.minimum(v_ref, cap)
+        v_ref, brake, final = self.stop_and_corners(d, n, v_ref)
         V_ff = _col(self.k_ff, n) * np.interp(x, self.xm, self.V_plan)
         e = v_ref - v
-        integ = np.clip(st["i"] + _col(self.ki, n) * e * self.dt, -self.V_max, self.V_max)
+        # the integral learns the day's offset where the plan drives; frozen where it coasts
+        # or brakes (V* = 0), so a long glide into a stop does not wind it down
+        integ = np.where(V_ff > 0.0, st["i"] + _col(self.ki, n) * e * self.dt, st["i"])
+        integ = np.clip(integ, -0.3 * self.V_max, 0.3 * self.V_max)
         V = V_ff + integ + _col(self.kp, n) * e
         V_cap = 20.0 + K_TRACTION * v
         st["i"] = integ
         V = np.clip(np.minimum(V, np.maximum(V_cap, V_ff)), 0.0, self.V_max)
         V = np.where((brake > 0.0) | final, 0.0, V)
         return self.action(V, brake)
+
+    def stop_and_corners(self, d, n, v_ref):
+        """(v_ref, brake fraction, brake-to-stop mask): the plan's own speed into a stop (it
+        coasts and brakes where the optimum does, to the plan's stop point), a creep at
+        >= 1 m/s over its last 15 m, a brake when over the reference by 0.3 m/s, and the
+        final brake once inside the zone below V_FINAL; the grip limit in the corners."""
+        v = d["v"]
+        vc = self.v_corner(d, n)
+        due = d["stop_due"] > 0.5
+        to_stop = d["d_stop"] + self.s_plan           # to the plan's stop point [m]
+        creep = due & (to_stop > 3.0) & (to_stop < 15.0)
+        v_ref = np.minimum(np.where(creep, np.maximum(v_ref, 1.0), v_ref), vc)
+        brake = np.clip(0.05 * (v - vc - 0.5), 0.0, 1.0)
+        brake = np.maximum(brake, np.where(due, np.clip(0.05 * (v - v_ref - 0.3), 0.0, 1.0),
+                                           0.0))
+        final = due & (d["d_stop"] <= 0.0) & ((v < V_FINAL) | (to_stop <= 3.0))
+        brake = np.where(final, np.maximum(brake, BRAKE_FINAL), brake)
+        return v_ref, brake, final
 
 
 def freewheel_tracker(decoder, **kw):

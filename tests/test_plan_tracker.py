@@ -42,3 +42,12 @@ def test_it_is_a_named_baseline_and_only_on_circuits():
     assert isinstance(pol, PlanTracker) and pol.tuned == {"params": {}}
     with pytest.raises(ValueError, match="circuit driver"):
         get_baseline("plan_tracker", "Sprint")
+
+
+def test_it_follows_the_plan_into_the_stop():
+    plan = plan_for({"format": "SilesiaStop"}, solve=False)
+    r = _race(PlanTracker(ObsDecoder({"format": "SilesiaStop"})), {"format": "SilesiaStop"})
+    assert r["finished"] and r["time"] <= 190.9
+    # the stop and the relaunch cost what the optimum's replay costs (+1.5 %), not the
+    # 4 % of a generic stop profile
+    assert plan["J_star_Wh"] < r["energy_Wh"] < 1.02 * plan["J_star_Wh"]
