@@ -414,8 +414,9 @@ def test_sb3_adapter_is_n_single_envs():
     ({"format": "SilesiaLap", "laps": 0}, r"config\['laps'\] = 0: must be a whole number of "
                                           r"laps in \[1, 1000\]"),
     ({"format": "SilesiaLap", "laps": 2.5}, r"config\['laps'\] = 2.5: must be a whole number"),
-    ({"format": "SilesiaLap", "track": 3}, r"config\['track'\] = 3: must be a Track, a builtin "
-                                           r"track name \(straight, silesia_ring_2025\)"),
+    ({"format": "SilesiaLap", "track": 3},
+     r"config\['track'\] = 3: must be a Track, a builtin track name \(straight, "
+     r"silesia_ring_2025, lusail_international\)"),
     ({"format": "SilesiaLap", "track": "nowhere/track.csv"}, r"config\['track'\] = "
                                                              r"'nowhere/track.csv'"),
     ({"format": "SilesiaLap", "track": "straight", "laps": 2}, r"config\['laps'\] = 2: track "
