@@ -134,9 +134,13 @@ def test_train_and_evaluate_on_silesia_lap(tmp_path, capsys):
     from mvm_lab.evaluate import main as evaluate_main
     from mvm_lab.registry import load_sb3_policy
 
+    from mvm_lab.circuit_rl import with_base
+
+    # the file's base, the plan tracker, needs a feasible optimum: a 5 s lap has none
     run = F.train("ars", "SilesiaLap", out=tmp_path / "runs", timesteps=200, config=SHORT,
                   eval_freq=100, save_freq=100,
-                  overrides={"n_delta": 2, "n_top": 1})
+                  overrides={"n_delta": 2, "n_top": 1,
+                             **with_base("ars", "mvm_env/SilesiaLap-v3", "strong")})
     cfg = F.read_config(run)
     assert cfg["env_id"] == "mvm_env/SilesiaLap-v3" and cfg["residual"]["base"] in \
         CIRCUIT_FAMILIES

@@ -129,7 +129,7 @@ def settings_for(fmt, **overrides) -> dict:
 
 
 def _task_key(setup) -> dict:
-    from ..baselines import track_key
+    from ..keys import track_key
 
     t = setup.task
     c = t.course
