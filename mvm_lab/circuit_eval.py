@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .evaluation import bootstrap_ci, iqm
+from .evaluation import _json_default, bootstrap_ci, iqm
 from .optimal.episode import HELD_OUT_START, episode_optimum, parse_seeds
 from .policy import BasePolicy, FunctionPolicy, ObsDecoder, SchedulePolicy
 
@@ -256,12 +256,14 @@ def table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
+def write_result(result: dict, out) -> Path:
+    """eval.json (every episode and row) and table.md into the folder out; prints the table."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "eval.json").write_text(json.dumps(result, indent=1, default=_json_default))
+    (out / "table.md").write_text(table(result) + "\n")
+    print(table(result))
+    return out
 
 
 def main(argv=None):
@@ -287,11 +289,7 @@ def main(argv=None):
     rivals = tuple(r for r in a.rivals.split(",") if r)
     res = evaluate(a.format, seeds, a.policy, rivals=rivals, freewheel=a.freewheel,
                    solve_missing=a.solve_missing, tune_missing=a.tune_missing)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "eval.json").write_text(json.dumps(res, indent=1, default=_json_default))
-    (out / "table.md").write_text(table(res) + "\n")
-    print(table(res))
+    write_result(res, a.out)
     return 0
 
 

@@ -16,13 +16,12 @@ CI over seeds x episodes), which is what the targets of docs/circuit_metrics.md 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .circuit_eval import DEFAULT_RIVALS, _json_default, evaluate, summarize, table
+from .circuit_eval import DEFAULT_RIVALS, evaluate, summarize, write_result
 from .optimal.episode import HELD_OUT_START, parse_seeds
 
 
@@ -125,11 +124,7 @@ def main(argv=None):
                    params=params, solve_missing=a.solve_missing)
     names = [Path(r).name for r in runs.values()]
     res["rows"].insert(0, pooled_row(res, names, f"{a.algo.upper()} ({len(runs)} seeds)"))
-    out = Path(a.out) / "eval" / a.format
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "eval.json").write_text(json.dumps(res, indent=1, default=_json_default))
-    (out / "table.md").write_text(table(res) + "\n")
-    print(table(res))
+    write_result(res, Path(a.out) / "eval" / a.format)
     return 0
 
 
