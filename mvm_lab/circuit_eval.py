@@ -282,13 +282,17 @@ def main(argv=None):
                     help="solve per-episode optima not in the cache (else an error)")
     ap.add_argument("--tune-missing", action="store_true",
                     help="tune baselines not in the cache (nominal car)")
+    ap.add_argument("--no-replay", action="store_true",
+                    help="use the per-episode optima cached without their replay (episode "
+                         "--no-replay: the 11-lap replay takes minutes a seed)")
     ap.add_argument("--out", default="runs/circuit_eval", help="folder for eval.json, table.md")
     a = ap.parse_args(argv)
     seeds = parse_seeds(a.seeds) if a.seeds else list(range(HELD_OUT_START,
                                                             HELD_OUT_START + a.n))
     rivals = tuple(r for r in a.rivals.split(",") if r)
     res = evaluate(a.format, seeds, a.policy, rivals=rivals, freewheel=a.freewheel,
-                   solve_missing=a.solve_missing, tune_missing=a.tune_missing)
+                   solve_missing=a.solve_missing, tune_missing=a.tune_missing,
+                   optimum_kw={"replay": False} if a.no_replay else None)
     write_result(res, a.out)
     return 0
 
