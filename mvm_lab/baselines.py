@@ -400,11 +400,8 @@ def get_baseline(name, fmt, params=None, config=None, *, cache_dir=None, tune_mi
         if not is_circuit(fmt):
             raise ValueError(f"baseline = {name!r}: a circuit driver (formats "
                              f"{', '.join(CIRCUIT_FORMATS)}), not {fmt}")
-        dcfg = dict(cfg, **({"car": params} if params is not None else {}))
-        pol = _build(name, {}, ObsDecoder(dcfg))
-        pol.tuned = {"params": {}}
-        return pol
-    if name == "strong":
+        entry = {"params": {}}                    # its class's defaults
+    elif name == "strong":
         best, best_name = None, None
         for fam in TUNED[fmt]:
             e = tuned_entry(fam, fmt, params, cfg, **kw)

@@ -52,6 +52,7 @@ class PairedConditions(gym.Wrapper):
         self._base_name = base
         self._rng = np.random.default_rng(first_seed)
         self._base_return: dict[int, float] = {}
+        self._shadow = None              # (env, base policy) that score the base, built once
         self._seed = None
         self._G = 0.0
 
@@ -79,10 +80,11 @@ class PairedConditions(gym.Wrapper):
     def base_return(self, seed: int) -> float:
         """The base driver's episode return on condition seed ``seed`` (computed once)."""
         if seed not in self._base_return:
-            from mvm_env.env import MVMRaceEnv
+            if self._shadow is None:
+                from mvm_env.env import MVMRaceEnv
 
-            env = MVMRaceEnv(self._config())
-            policy = self._base_policy()
+                self._shadow = MVMRaceEnv(self._config()), self._base_policy()
+            env, policy = self._shadow
             obs, _ = env.reset(seed=seed)
             policy.reset()
             G, done = 0.0, False
@@ -90,7 +92,6 @@ class PairedConditions(gym.Wrapper):
                 obs, r, term, trunc, _ = env.step(policy(obs))
                 G += float(r)
                 done = term or trunc
-            env.close()
             self._base_return[seed] = G
         return self._base_return[seed]
 
@@ -100,6 +101,11 @@ class PairedConditions(gym.Wrapper):
         self._seed = self.first_seed + int(self._rng.integers(self.pool))
         self._G = 0.0
         return self.env.reset(seed=self._seed, options=options)
+
+    def close(self):
+        if self._shadow is not None:
+            self._shadow[0].close()
+        super().close()
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)

@@ -58,12 +58,7 @@ def plot_lap(plans: dict, track, corners, path) -> Path:
     for a in ax:
         a.grid(alpha=0.3)
     ax[3].set_xlim(0, float(s[-1]))
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_gears(res: dict, path) -> Path:
@@ -89,6 +84,13 @@ def plot_gears(res: dict, path) -> Path:
     ax.set_title("Silesia Ring, 11 laps in 2100 s: energy vs gear ratio", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _save(fig, path) -> Path:
+    """Lay out, write (making the folder) and close a figure."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
