@@ -18,9 +18,20 @@ gusts differ, so the driver closes the loop (``PlanTracker``):
   earlier the schedule term alone keeps time (a floor from the start would force the launch);
 * corners: the grip-limited corner speed of ``mvm_lab.circuit_baselines.CircuitPolicy``, so a
   plan made for a grippy day does not take a wet corner at its speed;
-* stops: the plan's own speed into the stop (it coasts and brakes where the optimum does, to
-  the plan's stop point), a creep over its last metres, and a final brake to rest inside the
-  zone, so a stop is always made.
+* stops: the plan's own speed into the stop (it coasts where the optimum coasts), a creep
+  over its last metres, and a stop brake sized to stop at the plan's stop point: m a R /
+  M_brake_max with a = v^2 / (2 d), once a >= ``A_STOP`` (the optimum's own hard stop: it
+  carries its speed and brakes over the last 2 m), capped at ``BRAKE_STOP``; a final brake to
+  rest inside the zone, so a stop is always made. It brakes only where the plan does not
+  drive: at the launch the speed profile v*(x) ~ sqrt(x) is steep, and a speed error there
+  must not pull the brake against the motor;
+* the relaunch: the car rarely comes to rest exactly at the plan's stop point, so for the next
+  ``BLEND_M`` metres it reads the plan at x + o (1 - (x - x_rest) / BLEND_M), o = the plan's
+  stop point - x_rest: it launches with the plan's launch voltage (not the voltage the plan
+  has at the car's x, already 3 m/s into its launch: that doubled the copper loss of the
+  relaunch) and blends back onto the plan's clock;
+* feed-forward: V* per NLP step (piecewise constant, as the NLP has it), so the drive of the
+  first step after a stop is not smeared into the coast before it.
 
 The plan (x, v*, t*, V*) is the nominal optimum of the race the env poses
 (``mvm_lab.optimal.env_race``), solved once per format, track and car and cached in
@@ -37,10 +48,12 @@ from pathlib import Path
 import numpy as np
 
 from .circuit_baselines import BRAKE_FINAL, K_TRACTION, V_FINAL, CircuitPolicy, _col
+from .optimal.env_race import A_STOP, BRAKE_STOP
 
 PLAN_DIR = Path(__file__).resolve().parent / "cache" / "plans"
 PLAN_VERSION = "plan-1"
 PLAN_DS = 2.0            # [m] NLP step of the plan (refinement 2 -> 1 m: < 0.01 %)
+BLEND_M = 30.0           # [m] after a stop, the plan offset fades out over this distance
 
 
 def plan_key(config: dict, params=None) -> str:
@@ -99,7 +112,6 @@ class PlanTracker(CircuitPolicy):
         t = np.asarray(plan["t"], float)
         self.t_plan = t * (T_lim - margin) / t[-1]
         self.V_plan = np.asarray(plan["V"], float)
-        self.xm = 0.5 * (self.x[1:] + self.x[:-1])
         self.kp, self.ki, self.k_t, self.k_ff = kp, ki, k_t, k_ff
         self.margin, self.f_floor, self.t_res = margin, f_floor, t_res
         self.x_floor = floor_frac * float(decoder.task.distance)
@@ -109,21 +121,39 @@ class PlanTracker(CircuitPolicy):
             from .optimal.env_race import stop_point
 
             self.s_plan = stop_point(zone) - float(zone[0])   # the plan's stop, into the zone
+        self.x_stops = self.x[1:][self.v_plan[1:] <= 0.0]      # the plan's stop points [m]
+        car = decoder.params
+        self.brake_per_a = car.m_total * car.tyre.R / car.brakes.M_brake_max   # [s^2/m]
         self.name = name
+
+    def plan_x(self, d, st):
+        """The car's position on the plan [m]: x, shifted after a stop (module docstring)."""
+        x = d["x"]
+        made = (st["due"] > 0.5) & (d["stop_due"] <= 0.5)    # a stop made in this period
+        st["due"] = d["stop_due"].copy()
+        if made.any() and len(self.x_stops):
+            near = self.x_stops[np.abs(x[:, None] - self.x_stops[None, :]).argmin(axis=1)]
+            off = np.clip(near - x + 1e-3, -0.5 * BLEND_M, 0.5 * BLEND_M)
+            st["off"] = np.where(made, off, st["off"])
+            st["x_rest"] = np.where(made, x, st["x_rest"])
+        return x + st["off"] * np.clip(1.0 - (x - st["x_rest"]) / BLEND_M, 0.0, 1.0)
+
+    def step_of(self, x):
+        return np.clip(np.searchsorted(self.x, x, side="right") - 1, 0, len(self.V_plan) - 1)
 
     def act(self, obs):
         n = len(obs)
         d = self.dec(obs)
-        st = self._rows(d, n, i=0.0)
-        x, v = d["x"], d["v"]
+        st = self._rows(d, n, i=0.0, off=0.0, x_rest=0.0, due=0.0)
+        x, v = self.plan_x(d, st), d["v"]
         lag = d["t"] - np.interp(x, self.x, self.t_plan)
         v_ref = np.interp(x + 0.5 * v * self.dt, self.x, self.v_plan)
         v_ref = v_ref * (1.0 + _col(self.k_t, n) * np.clip(lag, -5.0, 20.0))
         t_left = self.t_left(d, n, self.t_res) - self.margin
         floor = _col(self.f_floor, n) * d["x_remaining"] / np.maximum(t_left, 1.0)
         v_ref = np.where(d["x_remaining"] < self.x_floor, np.maximum(v_ref, floor), v_ref)
-        v_ref, brake, final = self.stop_and_corners(d, n, v_ref)
-        V_ff = _col(self.k_ff, n) * np.interp(x, self.xm, self.V_plan)
+        V_ff = _col(self.k_ff, n) * self.V_plan[self.step_of(x)]
+        v_ref, brake, final = self.stop_and_corners(d, n, v_ref, V_ff > 0.0)
         e = v_ref - v
         # the integral learns the day's offset where the plan drives; frozen where it coasts
         # or brakes (V* = 0), so a long glide into a stop does not wind it down
@@ -136,11 +166,11 @@ class PlanTracker(CircuitPolicy):
         V = np.where((brake > 0.0) | final, 0.0, V)
         return self.action(V, brake)
 
-    def stop_and_corners(self, d, n, v_ref):
-        """(v_ref, brake fraction, brake-to-stop mask): the plan's own speed into a stop (it
-        coasts and brakes where the optimum does, to the plan's stop point), a creep at
-        >= 1 m/s over its last 15 m, a brake when over the reference by 0.3 m/s, and the
-        final brake once inside the zone below V_FINAL; the grip limit in the corners."""
+    def stop_and_corners(self, d, n, v_ref, drives):
+        """(v_ref, brake fraction, brake-to-stop mask): the plan's own speed into a stop, a
+        creep at >= 1 m/s over its last 15 m, a brake when over the reference by 0.3 m/s where
+        the plan does not drive, the stop brake to the plan's stop point (module docstring)
+        and the final brake once inside the zone below V_FINAL; the grip limit in corners."""
         v = d["v"]
         vc = self.v_corner(d, n)
         due = d["stop_due"] > 0.5
@@ -148,11 +178,17 @@ class PlanTracker(CircuitPolicy):
         creep = due & (to_stop > 3.0) & (to_stop < 15.0)
         v_ref = np.minimum(np.where(creep, np.maximum(v_ref, 1.0), v_ref), vc)
         brake = np.clip(0.05 * (v - vc - 0.5), 0.0, 1.0)
-        brake = np.maximum(brake, np.where(due, np.clip(0.05 * (v - v_ref - 0.3), 0.0, 1.0),
-                                           0.0))
+        over = np.clip(0.05 * (v - v_ref - 0.3), 0.0, 1.0)
+        brake = np.maximum(brake, np.where(due & ~drives, over, 0.0))
         final = due & (d["d_stop"] <= 0.0) & ((v < V_FINAL) | (to_stop <= 3.0))
         brake = np.where(final, np.maximum(brake, BRAKE_FINAL), brake)
-        return v_ref, brake, final
+        a_req = v * v / (2.0 * np.maximum(to_stop, 0.2))
+        hard = due & (v > 0.0) & (to_stop < self.s_plan + 5.0) & ((a_req >= A_STOP)
+                                                                  | (to_stop < 0.5))
+        f_stop = np.where(to_stop < 0.5, BRAKE_STOP, np.minimum(self.brake_per_a * a_req,
+                                                                  BRAKE_STOP))
+        brake = np.where(hard, np.maximum(brake, f_stop), brake)
+        return v_ref, brake, final | hard
 
 
 def freewheel_tracker(decoder, **kw):

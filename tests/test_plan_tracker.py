@@ -1,5 +1,6 @@
 """The plan tracker: the nominal optimum's speed profile followed closed loop."""
 
+import numpy as np
 import pytest
 
 from mvm_env.env import MVMRaceEnv
@@ -44,10 +45,36 @@ def test_it_is_a_named_baseline_and_only_on_circuits():
         get_baseline("plan_tracker", "Sprint")
 
 
-def test_it_follows_the_plan_into_the_stop():
-    plan = plan_for({"format": "SilesiaStop"}, solve=False)
-    r = _race(PlanTracker(ObsDecoder({"format": "SilesiaStop"})), {"format": "SilesiaStop"})
-    assert r["finished"] and r["time"] <= 190.9
-    # the stop and the relaunch cost what the optimum's replay costs (+1.5 %), not the
-    # 4 % of a generic stop profile
-    assert plan["J_star_Wh"] < r["energy_Wh"] < 1.02 * plan["J_star_Wh"]
+def _trace(policy, config):
+    env = MVMRaceEnv(config)
+    obs, _ = env.reset()
+    policy.reset()
+    rows, done = [], False
+    while not done:
+        obs, _, term, trunc, info = env.step(policy(obs))
+        d = policy.dec(obs[None])
+        rows.append((d["x"][0], d["v"][0], d["stop_due"][0], info["V"], info["M_brake"]))
+        done = term or trunc
+    return np.array(rows), info["race"]
+
+
+def test_it_follows_the_plan_into_the_stop_and_out_of_it():
+    cfg = {"format": "SilesiaStop"}
+    plan = plan_for(cfg, solve=False)
+    pol = PlanTracker(ObsDecoder(cfg))
+    tr, r = _trace(pol, cfg)
+    assert r["finished"] and r["time"] <= 190.9 and r["stops"] == 1
+    # the stop and the relaunch cost what the optimum's own do: within 0.3 % of J* (before
+    # the relaunch read the plan where the car stood, 3 m/s into its launch: +1.6 %)
+    assert plan["J_star_Wh"] < r["energy_Wh"] < 1.003 * plan["J_star_Wh"]
+    x, v, due, V, M = tr.T
+    rest = int(np.flatnonzero(due > 0.5)[-1]) + 1            # the period the stop is made
+    assert v[rest] == 0.0
+    assert abs(x[rest] - pol.x_stops[0]) < 1.0               # at rest at the plan's stop point
+    # the relaunch: about the voltage of the plan's first step after its stop (the PI's
+    # integral adds the day's offset), not the 24 V of the plan 3 m further on
+    k = int(np.searchsorted(pol.x, pol.x_stops[0]))
+    assert 0.8 * pol.V_plan[k] < V[rest + 1] < 1.05 * pol.V_plan[k]
+    assert V[rest + 1] < 20.0 < max(V[rest + 1:rest + 40])
+    # no brake against the motor where the plan drives: none over the first 50 m
+    assert not np.any(M[x < 50.0] > 0.0)

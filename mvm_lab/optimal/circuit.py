@@ -18,10 +18,12 @@ the freewheel option: only eta max(M, 0), smoothed). L_sr, M_res are the car's t
 (clamped linear, mvm_lab.casadi_model.interp). Standing start v_0 = 0, stops v = 0, a flying
 lap v_0 = v_N. IPOPT (MUMPS, exact Hessian), tol 1e-8 on the scaled problem.
 
-Replay: a speed-tracking driver on the optimum's v(x) (feed-forward V(x) of the optimum, a
-proportional correction on the speed error, and a time-keeping term that speeds the reference
-up by the lag behind the optimum's t(x)) drives the full physics (mvm_env.physics.rk4_period
-on the track, from exact rest); its recorded V, brake schedule is then run through
+Replay: a speed-tracking driver on the optimum's v(x) (feed-forward: the optimum's V per
+step; a proportional correction on the speed error; a time-keeping term that speeds the
+reference up by the lag behind the optimum's t(x); into a stop it brakes once stopping at the
+point needs A_STOP, as the optimum does, and relaunches with the voltage of the optimum's
+first step after it) drives the full physics (mvm_env.physics.rk4_period on the track, from
+exact rest); its recorded V, brake schedule is then run through
 ``mvm_env.simulate(track=...)``, which gives the result: energy at the line, time, any
 PhysicsError.
 
@@ -41,6 +43,7 @@ import numpy as np
 from mvm_env import CarParams
 
 from .circuit_spec import ISSUE_TABLE_SPECS, CircuitRace, CircuitSpecError
+from .env_race import A_STOP, BRAKE_STOP
 from .qs import (C_BUCK, C_C1, C_CAIR, C_CS, C_ETA, C_FNB, C_FNF, C_G, C_I12, C_J_R, C_M_TOT,
                  C_M_W, C_R, C_R_B, C_R_M, C_ROLL, C_SLIP, C_V_B, C_V_WIND, DP, WH, QSCar,
                  course)
@@ -306,9 +309,10 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
                                "(start='standing', start_at=0)")
     p, tab = pack(params, track=track)
     Vb, Mmax, R = params.battery.V_batt, params.brakes.M_brake_max, params.tyre.R
+    m = params.m_total
     x_n, v_n = opt["x"], opt["v"]
     t_n = opt["t"] * (spec.time_limit - time_margin) / opt["t"][-1]
-    xm = 0.5 * (x_n[1:] + x_n[:-1])
+    n_step = len(x_n) - 1
     V_ff, Fb_opt = opt["V"] * (opt["I"] > 1e-3), opt["Fb"]
     D = spec.distance
     stops = spec.stop_positions()
@@ -318,26 +322,30 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
     stop_i, launching, V_launch, x_prev = 0, False, 0.0, -math.inf
     while y[PL.X] < D and len(Vs) < n_max:
         x, v = y[PL.X], y[PL.V_S]
-        k = int(np.clip(np.searchsorted(x_n, x) - 1, 0, len(xm) - 1))
+        k = int(np.clip(np.searchsorted(x_n, x, side="right") - 1, 0, n_step - 1))
         lag = t - float(np.interp(x, x_n, t_n))
         v_ref = float(np.interp(x + 0.5 * v * control_dt, x_n, v_n)) * (1 + k_t * max(lag, -5))
         x_s = stops[stop_i] if stop_i < len(stops) else math.inf
         if x_s - 15.0 < x <= x_s - 3.0:
-            v_ref = max(v_ref, 1.0)                  # creep into the stop zone
-        Vc = float(np.interp(x, xm, V_ff)) + k_v * Vb * (v_ref - v)
+            v_ref = max(v_ref, 1.0)                  # creep into the stop point
+        Vc = V_ff[k] + k_v * Vb * (v_ref - v)          # V* per step, as the NLP has it
         Vc = min(max(Vc, 0.0), Vb)
         Mc = 0.0
-        if Fb_opt[k] > 1.0 or (float(np.interp(x, xm, V_ff)) == 0.0 and v > v_ref + 0.3):
+        if Fb_opt[k] > 1.0 or (V_ff[k] == 0.0 and v > v_ref + 0.3):
             Mc = min(Mmax, max(0.0, (Fb_opt[k] + 200.0 * (v - v_ref)) * R))
             Vc = 0.0
-        if x > x_s - 3.0:                            # the stop zone: brake to rest
+        # the stop: the optimum carries its speed and brakes hard over its last metres; brake
+        # once stopping at x_s needs A_STOP, so the car comes to rest at the point
+        a_req = v * v / (2.0 * max(x_s - x, 0.2))
+        if x > x_s - 15.0 and (a_req >= A_STOP or x > x_s - 0.5):
             if v > 0.0:
-                Vc, Mc = 0.0, Mmax
+                Vc = 0.0
+                Mc = Mmax * BRAKE_STOP if x > x_s - 0.5 else min(m * a_req * R, Mmax)
             else:
                 stop_i, launching, x_prev = stop_i + 1, True, x_s
-                V_launch = float(np.interp(x_s + 0.5, xm, V_ff))
-        if launching:             # the optimum's launch voltage until past the stop at 1 m/s
-            Vc, Mc = max(Vc, V_launch), 0.0
+                V_launch = float(V_ff[min(np.searchsorted(x_n, x_s), n_step - 1)])
+        if launching:   # the optimum's first step after its stop, until 1 m past it at 1 m/s
+            Vc, Mc = V_launch, 0.0
             launching = v < 1.0 or x < x_prev + 1.0
         Vs.append(Vc)
         Ms.append(Mc)

@@ -26,11 +26,16 @@ import math
 
 from .circuit_spec import CircuitRace, CircuitSpecError
 
-#: the NLP's stop point inside the env's zone (a, b): b - STOP_MARGIN [m]. The replay's
-#: driver brakes to rest within 3 m before the point (mvm_lab.optimal.circuit.replay), so
-#: a margin of 5 m keeps its stop inside the zone; J* varies by < 0.05 % over the zone
-#: (measured in docs/circuit_metrics.md), so the point is a detail, not a strategy.
+#: the NLP's stop point inside the env's zone (a, b): b - STOP_MARGIN [m]. The closed-loop
+#: drivers (mvm_lab.optimal.circuit.replay, mvm_lab.plan_tracker) brake to rest within about
+#: a metre of the point, so a margin of 5 m keeps the stop inside the zone; J* varies by
+#: < 0.05 % over the zone (docs/circuit_metrics.md): the point is a detail, not a strategy.
 STOP_MARGIN = 5.0
+#: the drivers' stop brake: the optimum carries its speed and brakes hard over its last 2 m,
+#: so they brake once stopping at the point needs A_STOP [m/s^2], with m a R of the brake,
+#: and at BRAKE_STOP of M_brake_max over the last 0.5 m (no wheel lifts even at full brake)
+A_STOP = 3.5
+BRAKE_STOP = 0.6
 STOP_POINT = "end"       # "end": b - margin; "start": a + margin + 3 m; or metres into the lap
 
 

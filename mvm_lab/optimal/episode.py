@@ -52,8 +52,11 @@ from ..casadi_model import params_hash
 from .env_race import STOP_MARGIN, STOP_POINT, env_setup, race_from_env
 from .qs import DP, WH, QSCar
 
-#: bump when the model, the transcription or the replay changes what a cached result means
+#: bump when the model or the transcription changes what a cached result means
 CODE_VERSION = "episode-1"
+#: bump when the replay driver changes (only entries with a replay carry it); replay-2: the
+#: stop brake to the point and the relaunch at the optimum's first step (was +1.6 % a stop)
+REPLAY_VERSION = "replay-2"
 #: the held-out condition seeds (docs/circuit_metrics.md): training resets use seeds
 #: seed .. seed + n_envs - 1 and its eval env seed + 10_000 (mvm_lab.sb3_factory), so the
 #: held-out range starts far above both
@@ -141,7 +144,7 @@ def _task_key(setup) -> dict:
 
 def cache_key(ep: dict, settings: dict, stop_at=STOP_POINT, replay=True) -> str:
     """The entry's name: format's task, car hash, known conditions, solver settings, the stop
-    point rule (formats with a stop zone), the replay flag and CODE_VERSION."""
+    point rule (formats with a stop zone), REPLAY_VERSION (or no replay) and CODE_VERSION."""
     has_stop = ep["setup"].task.course.stop_zone is not None
     if not has_stop:
         stop_at = None
@@ -150,7 +153,7 @@ def cache_key(ep: dict, settings: dict, stop_at=STOP_POINT, replay=True) -> str:
             "settings": {k: list(v) if isinstance(v, tuple) else v for k, v in
                          sorted(settings.items())},
             "stop_at": stop_at, "stop_margin": STOP_MARGIN if has_stop else None,
-            "replay": bool(replay),
+            "replay": REPLAY_VERSION if replay else False,
             "code": CODE_VERSION}
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
