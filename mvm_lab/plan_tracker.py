@@ -20,11 +20,11 @@ gusts differ, so the driver closes the loop (``PlanTracker``):
   plan made for a grippy day does not take a wet corner at its speed;
 * stops: the plan's own speed into the stop (it coasts where the optimum coasts), a creep
   over its last metres, and a stop brake sized to stop at the plan's stop point: m a R /
-  M_brake_max with a = v^2 / (2 d), once a >= ``A_STOP`` (the optimum's own hard stop: it
-  carries its speed and brakes over the last 2 m), capped at ``BRAKE_STOP``; a final brake to
-  rest inside the zone, so a stop is always made. It brakes only where the plan does not
-  drive: at the launch the speed profile v*(x) ~ sqrt(x) is steep, and a speed error there
-  must not pull the brake against the motor;
+  M_brake_max with a = v^2 / (2 d), once a >= ``env_race.A_STOP`` (the optimum's own hard
+  stop: it carries its speed and brakes over the last 2 m; ``env_race.stop_brake``); a
+  final brake to rest inside the zone, so a stop is always made. It brakes only where the
+  plan does not drive: at the launch the speed profile v*(x) ~ sqrt(x) is steep, and a
+  speed error there must not pull the brake against the motor;
 * the relaunch: the car rarely comes to rest exactly at the plan's stop point, so for the next
   ``BLEND_M`` metres it reads the plan at x + o (1 - (x - x_rest) / BLEND_M), o = the plan's
   stop point - x_rest: it launches with the plan's launch voltage (not the voltage the plan
@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from .circuit_baselines import BRAKE_FINAL, K_TRACTION, V_FINAL, CircuitPolicy, _col
-from .optimal.env_race import A_STOP, BRAKE_STOP
+from .optimal.env_race import stop_brake
 
 PLAN_DIR = Path(__file__).resolve().parent / "cache" / "plans"
 PLAN_VERSION = "plan-1"
@@ -182,11 +182,8 @@ class PlanTracker(CircuitPolicy):
         brake = np.maximum(brake, np.where(due & ~drives, over, 0.0))
         final = due & (d["d_stop"] <= 0.0) & ((v < V_FINAL) | (to_stop <= 3.0))
         brake = np.where(final, np.maximum(brake, BRAKE_FINAL), brake)
-        a_req = v * v / (2.0 * np.maximum(to_stop, 0.2))
-        hard = due & (v > 0.0) & (to_stop < self.s_plan + 5.0) & ((a_req >= A_STOP)
-                                                                  | (to_stop < 0.5))
-        f_stop = np.where(to_stop < 0.5, BRAKE_STOP, np.minimum(self.brake_per_a * a_req,
-                                                                  BRAKE_STOP))
+        hard, f_stop = stop_brake(v, to_stop, self.brake_per_a)
+        hard &= due
         brake = np.where(hard, np.maximum(brake, f_stop), brake)
         return v_ref, brake, final | hard
 

@@ -13,7 +13,8 @@ import mvm_env  # noqa: F401  (registers the ids)
 from mvm_env import CarParams
 from mvm_env.config import car_params
 from mvm_env.params import BUILTIN_CARS, ParameterError, builtin_car_path, load_car
-from mvm_lab.optimal.freewheel import env_spec, qs_car, reference, replay, strategy
+from mvm_lab.optimal.freewheel import (WINDY_DRIVER, env_spec, qs_car, reference, replay,
+                                       strategy)
 from mvm_lab.optimal.qs import C_I12, C_R, spin_down_time
 
 GRID = dict(dv=0.2, ds=4.0)
@@ -93,7 +94,19 @@ def test_stop_replay_makes_the_stop():
     res = reference("SilesiaStop", fw, **GRID)
     r = replay(res, "SilesiaStop", fw)
     assert r["race"]["finished"][0] and r["race"]["stops"][0] == 1, r["race"]
-    assert abs(r["gap"][0]) < 0.05, r["gap"]
+    # the stop brake to the DP's point and its relaunch: +0.25 % at the fine grid (a fixed
+    # 0.15 brake from 2 m before the point stopped 2 s late: +1.3 %)
+    assert abs(r["gap"][0]) < 0.01, r["gap"]
+
+
+def test_the_pace_floor_saves_a_late_lap(lap_refs):
+    # seed 1000003: a drawn car and wind that put the schedule 0.4 s behind at the line
+    fw = lap_refs[1]
+    kw = dict(config={"randomize": True}, seeds=[1000003], **WINDY_DRIVER)
+    late = replay(fw, "SilesiaLap", load_car("freewheel"), f_floor=0.0, **kw)["race"]
+    assert not late["finished"][0] and late["dnf_reason"][0] == "time limit"
+    saved = replay(fw, "SilesiaLap", load_car("freewheel"), **kw)["race"]
+    assert saved["finished"][0] and saved["time"][0] <= 190.9
 
 
 def _cached(fmt, params):

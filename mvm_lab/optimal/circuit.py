@@ -21,7 +21,7 @@ lap v_0 = v_N. IPOPT (MUMPS, exact Hessian), tol 1e-8 on the scaled problem.
 Replay: a speed-tracking driver on the optimum's v(x) (feed-forward: the optimum's V per
 step; a proportional correction on the speed error; a time-keeping term that speeds the
 reference up by the lag behind the optimum's t(x); into a stop it brakes once stopping at the
-point needs A_STOP, as the optimum does, and relaunches with the voltage of the optimum's
+point needs env_race.A_STOP, as the optimum does, and relaunches with the voltage of the optimum's
 first step after it) drives the full physics (mvm_env.physics.rk4_period on the track, from
 exact rest); its recorded V, brake schedule is then run through
 ``mvm_env.simulate(track=...)``, which gives the result: energy at the line, time, any
@@ -43,7 +43,7 @@ import numpy as np
 from mvm_env import CarParams
 
 from .circuit_spec import ISSUE_TABLE_SPECS, CircuitRace, CircuitSpecError
-from .env_race import A_STOP, BRAKE_STOP
+from .env_race import stop_brake
 from .qs import (C_BUCK, C_C1, C_CAIR, C_CS, C_ETA, C_FNB, C_FNF, C_G, C_I12, C_J_R, C_M_TOT,
                  C_M_W, C_R, C_R_B, C_R_M, C_ROLL, C_SLIP, C_V_B, C_V_WIND, DP, WH, QSCar,
                  course)
@@ -334,13 +334,11 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
         if Fb_opt[k] > 1.0 or (V_ff[k] == 0.0 and v > v_ref + 0.3):
             Mc = min(Mmax, max(0.0, (Fb_opt[k] + 200.0 * (v - v_ref)) * R))
             Vc = 0.0
-        # the stop: the optimum carries its speed and brakes hard over its last metres; brake
-        # once stopping at x_s needs A_STOP, so the car comes to rest at the point
-        a_req = v * v / (2.0 * max(x_s - x, 0.2))
-        if x > x_s - 15.0 and (a_req >= A_STOP or x > x_s - 0.5):
+        # the stop: the optimum carries its speed and brakes hard over its last metres
+        hard, f_stop = stop_brake(v, x_s - x, m * R / Mmax)
+        if hard or (x > x_s - 3.0 and v <= 0.0):
             if v > 0.0:
-                Vc = 0.0
-                Mc = Mmax * BRAKE_STOP if x > x_s - 0.5 else min(m * a_req * R, Mmax)
+                Vc, Mc = 0.0, float(f_stop) * Mmax
             else:
                 stop_i, launching, x_prev = stop_i + 1, True, x_s
                 V_launch = float(V_ff[min(np.searchsorted(x_n, x_s), n_step - 1)])

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .circuit_spec import CircuitRace, CircuitSpecError
 
 #: the NLP's stop point inside the env's zone (a, b): b - STOP_MARGIN [m]. The closed-loop
@@ -73,6 +75,15 @@ def stop_point(zone, where=STOP_POINT, margin=STOP_MARGIN) -> float:
                                f"({a}, {b}) and the replay's 3 m braking before the point)")
     return s
 
+
+def stop_brake(v, to_stop, brake_per_a):
+    """(brake now, brake fraction of M_brake_max) of the drivers' stop brake (A_STOP):
+    v [m/s], to_stop [m] to the stop point, brake_per_a = m R / M_brake_max [s^2/m]. Arrays
+    or scalars; the caller applies it only while the stop is due."""
+    a_req = v * v / (2.0 * np.maximum(to_stop, 0.2))
+    now = (v > 0.0) & (to_stop < 20.0) & ((a_req >= A_STOP) | (to_stop < 0.5))
+    frac = np.where(to_stop < 0.5, BRAKE_STOP, np.minimum(brake_per_a * a_req, BRAKE_STOP))
+    return now, frac
 
 def race_from_env(env="SilesiaLap", config=None, *, wind_speed=0.0, wind_from_deg=0.0,
                   stop_at=STOP_POINT, name=None) -> CircuitRace:

@@ -36,6 +36,7 @@ from mvm_env import CarParams
 
 from ..policy import BasePolicy, ObsDecoder
 from .circuit_spec import CircuitRace
+from .env_race import stop_brake
 from .qs import C_I12, C_R, DP, DPResult, QSCar, spin_down_time
 
 FORMATS = ("SilesiaLap", "SilesiaStop", "SilesiaRace")
@@ -114,11 +115,17 @@ class ScheduleDriver(BasePolicy):
     k_v [V per m/s, times V_batt]: the speed feedback while driving; k_t [1/s]: the reference
     is raised by k_t per second of lag behind the optimum's clock, which runs on T_limit -
     time_margin so the car finishes just inside the limit (the reduced optimum sits exactly
-    on it). Stops: creep at >= V_CREEP into the last 15 m, then brake at BRAKE_STOP of
-    M_brake_max from STOP_BRAKE_AT m before the DP's stop point to rest.
+    on it). Stops: creep at >= V_CREEP into the last 15 m, the stop brake of
+    ``env_race.stop_brake`` (once stopping at the DP's stop point needs A_STOP, as the
+    optimum brakes), and at least BRAKE_STOP of M_brake_max over the last STOP_BRAKE_AT m.
+    The pace floor (as ``mvm_lab.plan_tracker``'s): over the last floor_frac of the race, a
+    car below f_floor x distance left / time left (less t_res while a stop is due, and
+    FLOOR_MARGIN) pulses at the optimum's median pulse voltage plus the speed feedback, wherever
+    the schedule glides: a head wind cannot make it miss the limit.
     """
 
     V_CREEP, BRAKE_STOP, STOP_BRAKE_AT = 1.0, 0.15, 2.0
+    FLOOR_MARGIN = 0.5      # [s] the pace floor's, whatever the schedule keeps in hand
     #: launches (the start, after each stop): V <= V_launch + K_TRACTION v over LAUNCH_M m,
     #: V_launch the optimum's first launch voltage. The optimum's voltage at a point past
     #: the stop is for its speed there, not for rest: from rest it spins the rear wheel.
@@ -129,8 +136,10 @@ class ScheduleDriver(BasePolicy):
     I_SPIN = 80.0
 
     def __init__(self, res: DPResult, decoder: ObsDecoder, k_v=0.5, k_t=0.05,
-                 time_margin=0.5, name="dp_replay"):
+                 time_margin=0.5, f_floor=0.9, floor_frac=0.25, t_res=20.0, name="dp_replay"):
         self.dec, self.name = decoder, name
+        self.f_floor, self.t_res = f_floor, t_res
+        self.x_floor = floor_frac * float(decoder.task.distance)
         self.V_max = float(decoder.params.battery.V_batt)
         self.dt = float(decoder.control_dt)
         self.k_v, self.k_t = k_v, k_t
@@ -149,6 +158,8 @@ class ScheduleDriver(BasePolicy):
         self.launch_x = np.concatenate([[0.0], self.stops[:-1]])
         first = [int(np.argmax(self.drive & (self.xm > xl))) for xl in self.launch_x]
         self.launch_V = self.V_ff[first]
+        self.V_pulse = float(np.median(self.V_ff[self.drive])) if self.drive.any() else 0.0
+        self.brake_per_a = p.m_total * p.tyre.R / p.brakes.M_brake_max
 
     def act(self, obs):
         d = self.dec(obs)
@@ -167,8 +178,15 @@ class ScheduleDriver(BasePolicy):
         x_l = self.launch_x[j]
         launch = ~due & (x > x_l - 5.0) & (x < x_l + self.LAUNCH_M)
         go = launch & (x < x_l + 1.0)          # stopped short of the stop point: move on
-        drive = self.drive[k] | (creep & (v < self.V_CREEP)) | go
+        # the pace floor over the last floor_frac: behind what the time left needs, pulse
+        t_left = np.maximum(d["t_remaining"] - np.where(due, self.t_res, 0.0)
+                            - self.FLOOR_MARGIN, 1.0)
+        floor = self.f_floor * d["x_remaining"] / t_left
+        late = (d["x_remaining"] < self.x_floor) & (v < floor) & ~due
+        drive = self.drive[k] | (creep & (v < self.V_CREEP)) | go | late
         V = np.where(drive, self.V_ff[k] + self.k_v * self.V_max * (v_ref - v), 0.0)
+        V = np.where(late, np.maximum(V, self.V_pulse + self.k_v * self.V_max * (floor - v)),
+                     V)
         V = np.where(go, np.maximum(V, self.launch_V[j]), V)
         V = np.where(launch, np.minimum(V, self.launch_V[j] + self.K_TRACTION * v), V)
         free = d["coupled"] < 0.5 if "coupled" in d else np.zeros(len(x), bool)
@@ -178,8 +196,11 @@ class ScheduleDriver(BasePolicy):
         # no drive asked and over the reference: brake (the optimum's braking, a corner)
         brake = np.where(~drive, np.clip(0.1 * (v - v_ref - 0.3), 0.0, 1.0), 0.0)
         final = due & (x > x_s - self.STOP_BRAKE_AT)
-        V = np.where(final, 0.0, V)
+        hard, f_stop = stop_brake(v, x_s - x, self.brake_per_a)
+        hard &= due
+        V = np.where(final | hard, 0.0, V)
         brake = np.where(final, np.maximum(brake, self.BRAKE_STOP), brake)
+        brake = np.where(hard, np.maximum(brake, f_stop), brake)
         a = np.empty((len(x), 2), np.float32)
         a[:, 0] = 2.0 * V / self.V_max - 1.0
         a[:, 1] = brake
