@@ -18,8 +18,9 @@ hard episodes looks better on G_c than it is; the table says how many episodes e
 
 Rivals of a policy (issue 11): (a) the circuit heuristics tuned on the nominal car
 (``constant``, ``adaptive_cruise``, ``launch_cruise``, ``pulse_glide`` from the baseline
-cache), (b) ``open_loop``: the nominal optimum's V / brake schedule recorded by its replay,
-applied by the clock in the randomised episode.
+cache), (b) ``open_loop``: the nominal optimum's V / brake schedule recorded by its replay
+(the paper's car: ``optimal.circuit.replay``; a freewheel car: the DP's pulses by
+``optimal.freewheel.ScheduleDriver``), applied by the clock in the randomised episode.
 
 Held-out seeds: ``HELD_OUT_START`` (1 000 000) onward, disjoint from training resets (run
 seed + env index) and the training eval env (run seed + 10 000).
@@ -99,13 +100,18 @@ def _sb3_zip(path):
 
 def open_loop_policy(fmt, params=None, config=None, **optimum_kw) -> BasePolicy:
     """The nominal optimum's replayed schedule as a clock-driven policy (rival b)."""
+    dec = ObsDecoder({**(config or {}), "format": fmt, **({"car": params} if params else {})})
+    if dec.params.powertrain.freewheel:       # the DP's pulses, recorded by their driver
+        from .optimal.freewheel import recorded_schedule
+
+        V, M = recorded_schedule(fmt, dec.params, config)
+        return SchedulePolicy(V, M, dec.control_dt, dec, name=OPEN_LOOP)
     optimum_kw["replay"] = True
     nom = episode_optimum(fmt, None, config, params=params, **optimum_kw)
     rp = nom.get("replay") or {}
     if "V" not in rp:
-        raise ValueError(f"{fmt}: the nominal optimum has no replayed schedule (freewheel car "
-                         f"or a failed replay: {rp.get('error', 'no replay')})")
-    dec = ObsDecoder({**(config or {}), "format": fmt, **({"car": params} if params else {})})
+        raise ValueError(f"{fmt}: the nominal optimum has no replayed schedule (a failed "
+                         f"replay: {rp.get('error', 'no replay')})")
     return SchedulePolicy(rp["V"], rp["M"], dec.control_dt, dec, name=OPEN_LOOP)
 
 

@@ -131,3 +131,17 @@ def test_strong_base_follows_the_car():
     best = max(entries, key=lambda f: entries[f]["return"])
     spec = residual_spec("strong", 0.3, "SilesiaLap", config={"car": "freewheel"})
     assert spec["base"] == best and spec["params"] == entries[best]["params"]
+
+
+def test_open_loop_rival_of_the_freewheel_car():
+    """The nominal optimum replayed open loop (issue 11's rival b) exists for the freewheel
+    car too: the DP's schedule recorded on the nominal episode, then applied by the clock."""
+    from mvm_lab.circuit_eval import open_loop_policy
+    from mvm_lab.rollout import rollout
+
+    fw = load_car("freewheel")
+    pol = open_loop_policy("SilesiaLap", fw)
+    r = rollout(pol, {"format": "SilesiaLap", "car": fw}, seeds=[0])["race"]
+    J = reference("SilesiaLap", fw).Wh
+    assert r["finished"][0] and r["time"][0] <= 190.9
+    assert J < r["energy_Wh"][0] < 1.01 * J          # the replay's +0.3 %, by the clock

@@ -223,6 +223,31 @@ def replay(res: DPResult, fmt: str, params: CarParams | None = None, config=None
                 gap=((E - res.Wh) / res.Wh).tolist(), seconds=time.perf_counter() - t0)
 
 
+def recorded_schedule(fmt: str, params: CarParams, config: dict | None = None):
+    """The nominal optimum's schedule for a freewheel car, as the open-loop rival replays it:
+    the DP optimum driven by ScheduleDriver (nominal settings) on the nominal episode (no
+    gusts), its (V [V], M_brake [N*m]) recorded per control period."""
+    from mvm_env.actions import action_to_inputs
+    from mvm_env.env import MVMRaceEnv
+
+    cfg = {**dict(config or {}), "format": fmt, "car": params, "randomize": False}
+    cfg.pop("wind", None)
+    dec = ObsDecoder(cfg)
+    pol = ScheduleDriver(reference(fmt, params, config=config), dec)
+    env = MVMRaceEnv(config=cfg)
+    obs, _ = env.reset(seed=0)
+    acts, done = [], False
+    while not done:
+        a = pol(obs)
+        acts.append(a)
+        obs, _, term, trunc, _ = env.step(a)
+        done = term or trunc
+    env.close()
+    a = np.asarray(acts, float)
+    return action_to_inputs(a[:, 0], a[:, 1], params.battery.V_batt,
+                            params.brakes.M_brake_max)
+
+
 def measure(fmt: str, dv=0.05, ds=1.0, windy=0, log=print) -> dict:
     """DP optimum of the paper's car and of the freewheel car, and the freewheel replay
     (nominal; and on ``windy`` randomised seeds: a drawn car and wind, the same schedule)."""
