@@ -1,0 +1,99 @@
+"""What the plan tracker's gap to J*_c is made of: the plan it follows, or the gusts.
+
+    python benchmarks/plan_information.py --format SilesiaLap [--seeds 1000000-1000019]
+
+Per held-out seed (paper's car), the plan tracker (``mvm_lab.plan_tracker``) is run four ways:
+on the nominal plan (what it races with) and on the episode's own plan (the per-episode
+optimum, solved here: it knows the day's car and steady wind), each in the episode's steady
+wind (no gusts) and in the episode itself (gusts). Against that episode's J*_c:
+
+* own plan, steady: the tracker's own loss (the replay of a plan in its own conditions);
+* nominal plan, steady - own plan, steady: the value of knowing the day's car and wind;
+* gusts - steady (either plan): what the gusts cost a closed-loop driver, which J*_c (calm
+  but for the steady wind) does not charge.
+
+Writes a JSON of the rows and prints a markdown table (means over the seeds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def own_plan(ep, log=lambda *a: None) -> dict:
+    """The per-episode optimum as a plan {x, v, t, V} (as ``plan_tracker.plan_for`` makes)."""
+    from mvm_lab.optimal.episode import episode_race, reference_optimum, settings_for
+    from mvm_lab.plan_tracker import PLAN_DS
+
+    opt = reference_optimum(episode_race(ep), ep["params"], settings_for(ep["format"],
+                                                                         ds=PLAN_DS), log=log)
+    drive = np.asarray(opt["I"]) > 1e-3
+    return {"x": opt["x"], "v": opt["v"], "t": opt["t"], "V": np.where(drive, opt["V"], 0.0),
+            "J_star_Wh": float(opt["Wh"])}
+
+
+def run(fmt, seeds, log=print) -> list:
+    from mvm_lab.optimal.episode import episode_optimum, read_episode
+    from mvm_lab.plan_tracker import PlanTracker
+    from mvm_lab.policy import ObsDecoder
+    from mvm_lab.rollout import rollout
+
+    rows = []
+    for s in seeds:
+        t0 = time.perf_counter()
+        J = episode_optimum(fmt, s, solve=False)["J_star_Wh"]
+        ep = read_episode(fmt, s)
+        k = ep["known"]
+        base = {kk: vv for kk, vv in ep["config"].items() if kk not in ("randomize", "wind")}
+        steady = dict(base, car=ep["params"], randomize=False,
+                      wind={"speed": k["wind_speed"], "from_deg": k["wind_from_deg"],
+                            "intensity": 0.0})
+        plans = {"nominal": None, "own": own_plan(ep)}
+        row = {"seed": s, "J_star_Wh": J}
+        for pname, plan in plans.items():
+            for cname, cfg, seed in (("steady", steady, 0), ("gusts", ep["config"], s)):
+                pol = PlanTracker(ObsDecoder({"format": fmt}), plan=plan)
+                r = rollout(pol, cfg, seeds=[seed])["race"]
+                fin = bool(r["finished"][0])
+                row[f"{pname}_{cname}"] = (float(r["energy_Wh"][0]) / J - 1.0) if fin else None
+        row["seconds"] = time.perf_counter() - t0
+        rows.append(row)
+        log(json.dumps({kk: (round(v, 5) if isinstance(v, float) else v)
+                        for kk, v in row.items()}))
+    return rows
+
+
+def table(rows) -> str:
+    cols = ("own_steady", "nominal_steady", "own_gusts", "nominal_gusts")
+    out = ["| plan, conditions | finished | mean (J - J*_c) / J*_c % | min % | max % |",
+           "|---|---|---|---|---|"]
+    for c in cols:
+        v = np.array([r[c] for r in rows if r[c] is not None], float)
+        label = c.replace("_", ", ")
+        out.append(f"| {label} | {len(v)}/{len(rows)} | {100 * v.mean():+.3f} | "
+                   f"{100 * v.min():+.3f} | {100 * v.max():+.3f} |")
+    return "\n".join(out)
+
+
+def main(argv=None):
+    from mvm_lab.optimal.episode import parse_seeds
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--format", default="SilesiaLap")
+    ap.add_argument("--seeds", default="1000000-1000019")
+    ap.add_argument("--json", help="write the rows here")
+    a = ap.parse_args(argv)
+    rows = run(a.format, parse_seeds(a.seeds))
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
