@@ -191,7 +191,7 @@ class PlanTracker(CircuitPolicy):
 def freewheel_tracker(decoder, **kw):
     """The freewheel car's plan followed closed loop: its DP optimum (the pulses and glides,
     ``mvm_lab.optimal.freewheel``) driven by the pulse-and-glide ``ScheduleDriver`` with the
-    windy-day settings (1.5 s in hand, twice the catch-up). Solved when built (~10 s)."""
+    windy-day settings (1 s in hand, and the pace floor). Solved when built (~10 s)."""
     from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
 
     res = reference(decoder.format, decoder.params, config=decoder.config)

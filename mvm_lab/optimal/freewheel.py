@@ -42,9 +42,11 @@ from .qs import C_I12, C_R, DP, DPResult, QSCar, spin_down_time
 FORMATS = ("SilesiaLap", "SilesiaStop", "SilesiaRace")
 V_ON = 1e-3             # [A] a step drives if the optimum's current exceeds this
 #: the replay driver on randomised windy seeds: a drawn car and a head wind put it behind
-#: the nominal schedule, so it keeps 1.5 s in hand and catches up twice as hard (SilesiaLap,
-#: 10 seeds: finish rate 70 % with the nominal settings, 100 % with these)
-WINDY_DRIVER = dict(k_t=0.1, time_margin=1.5)
+#: the nominal schedule; the pace floor makes it finish (20 held-out seeds: 20/20 on SilesiaLap
+#: and SilesiaStop), and 1 s in hand spends less than 0.5 s (the floor binds less often:
+#: mean overspend 6.70 against 6.84 %, SilesiaStop 5.23 against 5.72 %). Before the floor it
+#: kept 1.5 s and caught up twice as hard (k_t 0.1): 8.08 % and 6.49 %.
+WINDY_DRIVER = dict(k_t=0.05, time_margin=1.0)
 
 
 def qs_car(params: CarParams | None = None) -> QSCar:
