@@ -1,8 +1,10 @@
 """What the plan tracker's gap to J*_c is made of: the plan it follows, or the gusts.
 
     python benchmarks/plan_information.py --format SilesiaLap [--seeds 1000000-1000019]
+    python benchmarks/plan_information.py --format SilesiaLap --freewheel
 
-Per held-out seed (paper's car), the plan tracker (``mvm_lab.plan_tracker``) is run four ways:
+Per held-out seed, the plan tracker (``mvm_lab.plan_tracker``; a freewheel car's: the DP's
+schedule by ``ScheduleDriver`` with ``WINDY_DRIVER``) is run four ways:
 on the nominal plan (what it races with) and on the episode's own plan (the per-episode
 optimum, solved here: it knows the day's car and steady wind), each in the episode's steady
 wind (no gusts) and in the episode itself (gusts). Against that episode's J*_c:
@@ -24,11 +26,17 @@ import time
 import numpy as np
 
 
-def own_plan(ep, log=lambda *a: None) -> dict:
-    """The per-episode optimum as a plan {x, v, t, V} (as ``plan_tracker.plan_for`` makes)."""
+def own_plan(ep, log=lambda *a: None):
+    """The per-episode optimum as a plan: {x, v, t, V} (as ``plan_tracker.plan_for`` makes) for
+    the paper's car, the DPResult for a freewheel car (as ``freewheel_tracker`` takes)."""
     from mvm_lab.optimal.episode import episode_race, reference_optimum, settings_for
     from mvm_lab.plan_tracker import PLAN_DS
 
+    if ep["params"].powertrain.freewheel:
+        from mvm_lab.optimal.freewheel import qs_car
+        from mvm_lab.optimal.qs import DP
+
+        return DP(episode_race(ep), qs_car(ep["params"]), dv=0.05, ds=1.0).solve()
     opt = reference_optimum(episode_race(ep), ep["params"], settings_for(ep["format"],
                                                                          ds=PLAN_DS), log=log)
     drive = np.asarray(opt["I"]) > 1e-3
@@ -36,17 +44,30 @@ def own_plan(ep, log=lambda *a: None) -> dict:
             "J_star_Wh": float(opt["Wh"])}
 
 
-def run(fmt, seeds, log=print) -> list:
-    from mvm_lab.optimal.episode import episode_optimum, read_episode
+def tracker(fmt, params, plan):
+    """The plan tracker of the nominal car on a plan (None: the nominal one)."""
+    from mvm_lab.optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
     from mvm_lab.plan_tracker import PlanTracker
     from mvm_lab.policy import ObsDecoder
+
+    dec = ObsDecoder({"format": fmt, "car": params})
+    if params.powertrain.freewheel:
+        res = plan if plan is not None else reference(fmt, params)
+        return ScheduleDriver(res, dec, **WINDY_DRIVER)
+    return PlanTracker(dec, plan=plan)
+
+
+def run(fmt, seeds, params=None, log=print) -> list:
+    from mvm_env import CarParams
+    from mvm_lab.optimal.episode import episode_optimum, read_episode
     from mvm_lab.rollout import rollout
 
+    params = params or CarParams()
     rows = []
     for s in seeds:
         t0 = time.perf_counter()
-        J = episode_optimum(fmt, s, solve=False)["J_star_Wh"]
-        ep = read_episode(fmt, s)
+        J = episode_optimum(fmt, s, params=params, solve=False)["J_star_Wh"]
+        ep = read_episode(fmt, s, params=params)
         k = ep["known"]
         base = {kk: vv for kk, vv in ep["config"].items() if kk not in ("randomize", "wind")}
         steady = dict(base, car=ep["params"], randomize=False,
@@ -56,7 +77,7 @@ def run(fmt, seeds, log=print) -> list:
         row = {"seed": s, "J_star_Wh": J}
         for pname, plan in plans.items():
             for cname, cfg, seed in (("steady", steady, 0), ("gusts", ep["config"], s)):
-                pol = PlanTracker(ObsDecoder({"format": fmt}), plan=plan)
+                pol = tracker(fmt, params, plan)
                 r = rollout(pol, cfg, seeds=[seed])["race"]
                 fin = bool(r["finished"][0])
                 row[f"{pname}_{cname}"] = (float(r["energy_Wh"][0]) / J - 1.0) if fin else None
@@ -69,13 +90,13 @@ def run(fmt, seeds, log=print) -> list:
 
 def table(rows) -> str:
     cols = ("own_steady", "nominal_steady", "own_gusts", "nominal_gusts")
-    out = ["| plan, conditions | finished | mean (J - J*_c) / J*_c % | min % | max % |",
-           "|---|---|---|---|---|"]
+    out = ["| plan, conditions | finished | mean (J - J*_c) / J*_c % | mean G_c % | min % "
+           "| max % |", "|---|---|---|---|---|---|"]
     for c in cols:
         v = np.array([r[c] for r in rows if r[c] is not None], float)
         label = c.replace("_", ", ")
         out.append(f"| {label} | {len(v)}/{len(rows)} | {100 * v.mean():+.3f} | "
-                   f"{100 * v.min():+.3f} | {100 * v.max():+.3f} |")
+                   f"{100 * np.abs(v).mean():.3f} | {100 * v.min():+.3f} | {100 * v.max():+.3f} |")
     return "\n".join(out)
 
 
@@ -85,9 +106,15 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--format", default="SilesiaLap")
     ap.add_argument("--seeds", default="1000000-1000019")
+    ap.add_argument("--freewheel", action="store_true", help="the freewheel car")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args(argv)
-    rows = run(a.format, parse_seeds(a.seeds))
+    params = None
+    if a.freewheel:
+        from mvm_env.params import load_car
+
+        params = load_car("freewheel")
+    rows = run(a.format, parse_seeds(a.seeds), params)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
