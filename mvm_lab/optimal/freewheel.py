@@ -122,8 +122,10 @@ class ScheduleDriver(BasePolicy):
     optimum brakes), and at least BRAKE_STOP of M_brake_max over the last STOP_BRAKE_AT m.
     The pace floor (as ``mvm_lab.plan_tracker``'s): over the last floor_frac of the race, a
     car below f_floor x distance left / time left (less t_res while a stop is due, and
-    FLOOR_MARGIN) pulses at the optimum's median pulse voltage plus the speed feedback, wherever
-    the schedule glides: a head wind cannot make it miss the limit.
+    FLOOR_MARGIN) and behind the schedule's clock by more than time_margin - FLOOR_MARGIN
+    (so it would finish later than FLOOR_MARGIN before the limit) pulses at the optimum's
+    median pulse voltage plus the speed feedback, wherever the schedule glides: a head wind
+    cannot make it miss the limit.
     """
 
     V_CREEP, BRAKE_STOP, STOP_BRAKE_AT = 1.0, 0.15, 2.0
@@ -140,7 +142,7 @@ class ScheduleDriver(BasePolicy):
     def __init__(self, res: DPResult, decoder: ObsDecoder, k_v=0.5, k_t=0.05,
                  time_margin=0.5, f_floor=0.9, floor_frac=0.25, t_res=20.0, name="dp_replay"):
         self.dec, self.name = decoder, name
-        self.f_floor, self.t_res = f_floor, t_res
+        self.f_floor, self.t_res, self.time_margin = f_floor, t_res, time_margin
         self.x_floor = floor_frac * float(decoder.task.distance)
         self.V_max = float(decoder.params.battery.V_batt)
         self.dt = float(decoder.control_dt)
@@ -184,7 +186,9 @@ class ScheduleDriver(BasePolicy):
         t_left = np.maximum(d["t_remaining"] - np.where(due, self.t_res, 0.0)
                             - self.FLOOR_MARGIN, 1.0)
         floor = self.f_floor * d["x_remaining"] / t_left
-        late = (d["x_remaining"] < self.x_floor) & (v < floor) & ~due
+        # and only once behind the clock: the schedule's own glides dip below the mean pace
+        late = ((d["x_remaining"] < self.x_floor) & (v < floor) & ~due
+                & (lag > self.time_margin - self.FLOOR_MARGIN))
         drive = self.drive[k] | (creep & (v < self.V_CREEP)) | go | late
         V = np.where(drive, self.V_ff[k] + self.k_v * self.V_max * (v_ref - v), 0.0)
         V = np.where(late, np.maximum(V, self.V_pulse + self.k_v * self.V_max * (floor - v)),
