@@ -30,18 +30,15 @@ def own_plan(ep, log=lambda *a: None):
     """The per-episode optimum as a plan: {x, v, t, V} (as ``plan_tracker.plan_for`` makes) for
     the paper's car, the DPResult for a freewheel car (as ``freewheel_tracker`` takes)."""
     from mvm_lab.optimal.episode import episode_race, reference_optimum, settings_for
-    from mvm_lab.plan_tracker import PLAN_DS
+    from mvm_lab.plan_tracker import PLAN_DS, plan_of
 
     if ep["params"].powertrain.freewheel:
         from mvm_lab.optimal.freewheel import qs_car
         from mvm_lab.optimal.qs import DP
 
         return DP(episode_race(ep), qs_car(ep["params"]), dv=0.05, ds=1.0).solve()
-    opt = reference_optimum(episode_race(ep), ep["params"], settings_for(ep["format"],
-                                                                         ds=PLAN_DS), log=log)
-    drive = np.asarray(opt["I"]) > 1e-3
-    return {"x": opt["x"], "v": opt["v"], "t": opt["t"], "V": np.where(drive, opt["V"], 0.0),
-            "J_star_Wh": float(opt["Wh"])}
+    return plan_of(reference_optimum(episode_race(ep), ep["params"],
+                                     settings_for(ep["format"], ds=PLAN_DS), log=log))
 
 
 def tracker(fmt, params, plan):

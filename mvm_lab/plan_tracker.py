@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from .circuit_baselines import BRAKE_FINAL, K_TRACTION, V_FINAL, CircuitPolicy, _col
-from .optimal.env_race import stop_brake
+from .optimal.env_race import stop_brake, stop_point
 
 PLAN_DIR = Path(__file__).resolve().parent / "cache" / "plans"
 PLAN_VERSION = "plan-1"
@@ -69,6 +69,15 @@ def plan_key(config: dict, params=None) -> str:
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def plan_of(opt: dict) -> dict:
+    """A plan {x, v, t, V, J_star_Wh, T, method} from an NLP optimum (``reference_optimum``):
+    its voltage where it drives (current > 1e-3 A), 0 where it coasts or brakes."""
+    drive = np.asarray(opt["I"]) > 1e-3
+    return {"x": np.asarray(opt["x"]), "v": np.asarray(opt["v"]), "t": np.asarray(opt["t"]),
+            "V": np.where(drive, opt["V"], 0.0), "J_star_Wh": float(opt["Wh"]),
+            "T": float(opt["T"]), "method": opt["method"]}
+
+
 def plan_for(config: dict, params=None, solve=True, log=print) -> dict:
     """The nominal optimum's plan {x, v, t, V} [m, m/s, s, V] of the env's race (cached)."""
     from mvm_env import CarParams
@@ -86,12 +95,10 @@ def plan_for(config: dict, params=None, solve=True, log=print) -> dict:
 
     race = race_from_env(dict(config))
     st = settings_for(fmt, ds=PLAN_DS)
-    opt = reference_optimum(race, params, st, log=log)
-    drive = np.asarray(opt["I"]) > 1e-3
-    plan = {"format": fmt, "J_star_Wh": float(opt["Wh"]), "T": float(opt["T"]),
-            "method": opt["method"], "x": np.round(opt["x"], 4).tolist(),
-            "v": np.round(opt["v"], 5).tolist(), "t": np.round(opt["t"], 4).tolist(),
-            "V": np.round(np.where(drive, opt["V"], 0.0), 4).tolist()}
+    pl = plan_of(reference_optimum(race, params, st, log=log))
+    plan = {"format": fmt, **{k: pl[k] for k in ("J_star_Wh", "T", "method")},
+            **{k: np.round(pl[k], dec).tolist() for k, dec in (("x", 4), ("v", 5), ("t", 4),
+                                                                ("V", 4))}}
     PLAN_DIR.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(plan))
     return plan
@@ -118,12 +125,8 @@ class PlanTracker(CircuitPolicy):
         zone = decoder.course.stop_zone
         self.s_plan = 0.0
         if zone is not None:
-            from .optimal.env_race import stop_point
-
             self.s_plan = stop_point(zone) - float(zone[0])   # the plan's stop, into the zone
         self.x_stops = self.x[1:][self.v_plan[1:] <= 0.0]      # the plan's stop points [m]
-        car = decoder.params
-        self.brake_per_a = car.m_total * car.tyre.R / car.brakes.M_brake_max   # [s^2/m]
         self.name = name
 
     def plan_x(self, d, st):
@@ -182,7 +185,7 @@ class PlanTracker(CircuitPolicy):
         brake = np.maximum(brake, np.where(due & ~drives, over, 0.0))
         final = due & (d["d_stop"] <= 0.0) & ((v < V_FINAL) | (to_stop <= 3.0))
         brake = np.where(final, np.maximum(brake, BRAKE_FINAL), brake)
-        hard, f_stop = stop_brake(v, to_stop, self.brake_per_a)
+        hard, f_stop = stop_brake(v, to_stop, self.dec.params)
         hard &= due
         brake = np.where(hard, np.maximum(brake, f_stop), brake)
         return v_ref, brake, final | hard

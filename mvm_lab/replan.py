@@ -46,31 +46,37 @@ def fit_day(samples: dict, params, track, fit_mass=True) -> dict:
     (fit_mass False: m_driver stays the nominal car's)."""
     from scipy.optimize import least_squares
 
+    from mvm_env.conditions import Wind, wind_components
+
     from .optimal.qs import QSCar, coast_accel
 
     s, v, a = (np.asarray(samples[k], float) for k in ("s", "v", "a"))
     grade, kappa = np.asarray(samples["grade"], float), np.asarray(samples["kappa"], float)
     sg = np.arange(track.n) * track.ds
     h = np.interp(s % track.length if track.closed else s, sg, np.asarray(track.heading))
-    sh, ch = np.sin(h), np.cos(h)
+    # the head wind is linear in the wind vector: U x (a unit wind from 0 deg) + W x (from 90)
+    e0, e90 = (wind_components(Wind(speed=1.0, from_deg=b), h)[0] for b in (0.0, 90.0))
+    m0 = float(params.body.m_driver)
 
     def model(th):
-        car = QSCar.from_params(params.replace(m_driver=float(th[0]), roll_scale=float(th[1])))
+        m, roll, U, W = th if fit_mass else (m0, *th)
+        car = QSCar.from_params(params.replace(m_driver=float(m), roll_scale=float(roll)))
         c, (Mx, My), (rx, ry) = car.c, car.M_res, car.mu_roll
-        w = th[2] * sh + th[3] * ch
+        w = U * e0 + W * e90
         return np.array([coast_accel(v[i], grade[i], kappa[i], w[i], False, c, Mx, My, rx, ry)
                          for i in range(len(v))])
 
-    x0 = [float(params.body.m_driver), float(params.tyre.roll_scale), 0.0, 0.0]
-    m0 = x0[0]
-    lo = [BOUNDS["m_driver"][0] if fit_mass else m0 - 1e-6, BOUNDS["roll_scale"][0], -W_MAX,
-          -W_MAX]
-    hi = [BOUNDS["m_driver"][1] if fit_mass else m0 + 1e-6, BOUNDS["roll_scale"][1], W_MAX,
-          W_MAX]
-    r = least_squares(lambda th: model(th) - a, x0, bounds=(lo, hi), x_scale=[10, 0.1, 1, 1],
+    x0 = [float(params.tyre.roll_scale), 0.0, 0.0]
+    lo = [BOUNDS["roll_scale"][0], -W_MAX, -W_MAX]
+    hi = [BOUNDS["roll_scale"][1], W_MAX, W_MAX]
+    scale = [0.1, 1.0, 1.0]
+    if fit_mass:
+        x0, lo, hi = [m0] + x0, [BOUNDS["m_driver"][0]] + lo, [BOUNDS["m_driver"][1]] + hi
+        scale = [10.0] + scale
+    r = least_squares(lambda th: model(th) - a, x0, bounds=(lo, hi), x_scale=scale,
                       loss="soft_l1", f_scale=0.05)
-    U, W = float(r.x[2]), float(r.x[3])
-    return {"m_driver": float(r.x[0]) if fit_mass else m0, "roll_scale": float(r.x[1]),
+    m, roll, U, W = r.x if fit_mass else (m0, *r.x)
+    return {"m_driver": float(m), "roll_scale": float(roll),
             "wind_speed": math.hypot(U, W), "wind_from_deg": math.degrees(math.atan2(W, U)) % 360,
             "rms": float(np.sqrt(np.mean(r.fun ** 2))), "n": int(len(v))}
 
@@ -87,7 +93,6 @@ class ReplanDriver(BasePolicy):
         self.dec, self.fit_m, self.name, self.log = decoder, float(fit_m), name, log
         self.fit_mass = fit_mass
         self.fits = {}                  # row -> its first fit (diagnostics)
-        self._Driver, self._kw = ScheduleDriver, WINDY_DRIVER
         self.nominal = ScheduleDriver(reference(decoder.format, decoder.params,
                                                 config=decoder.config), decoder, **WINDY_DRIVER)
         self.reset()
@@ -134,7 +139,7 @@ class ReplanDriver(BasePolicy):
 
     def _replan(self, row):
         from .optimal.env_race import race_from_env
-        from .optimal.freewheel import qs_car
+        from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, qs_car
         from .optimal.qs import DP
 
         sm = row["samples"]
@@ -147,7 +152,7 @@ class ReplanDriver(BasePolicy):
         race = race_from_env(self.dec.config, wind_speed=day["wind_speed"],
                              wind_from_deg=day["wind_from_deg"])
         res = DP(race, qs_car(car), dv=0.05, ds=1.0).solve()
-        row["driver"] = self._Driver(res, self.dec, **self._kw)
+        row["driver"] = ScheduleDriver(res, self.dec, **WINDY_DRIVER)
         row["fitted"] = dict(day, J_plan_Wh=res.Wh)
         if self.log:
             self.log(f"[replan] {day} -> plan {res.Wh:.3f} Wh")

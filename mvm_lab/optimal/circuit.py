@@ -309,7 +309,6 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
                                "(start='standing', start_at=0)")
     p, tab = pack(params, track=track)
     Vb, Mmax, R = params.battery.V_batt, params.brakes.M_brake_max, params.tyre.R
-    m = params.m_total
     x_n, v_n = opt["x"], opt["v"]
     t_n = opt["t"] * (spec.time_limit - time_margin) / opt["t"][-1]
     n_step = len(x_n) - 1
@@ -335,7 +334,7 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
             Mc = min(Mmax, max(0.0, (Fb_opt[k] + 200.0 * (v - v_ref)) * R))
             Vc = 0.0
         # the stop: the optimum carries its speed and brakes hard over its last metres
-        hard, f_stop = stop_brake(v, x_s - x, m * R / Mmax)
+        hard, f_stop = stop_brake(v, x_s - x, params)
         if hard or (x > x_s - 3.0 and v <= 0.0):
             if v > 0.0:
                 Vc, Mc = 0.0, float(f_stop) * Mmax

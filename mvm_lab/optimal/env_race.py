@@ -76,14 +76,16 @@ def stop_point(zone, where=STOP_POINT, margin=STOP_MARGIN) -> float:
     return s
 
 
-def stop_brake(v, to_stop, brake_per_a):
+def stop_brake(v, to_stop, car):
     """(brake now, brake fraction of M_brake_max) of the drivers' stop brake (A_STOP):
-    v [m/s], to_stop [m] to the stop point, brake_per_a = m R / M_brake_max [s^2/m]. Arrays
+    v [m/s], to_stop [m] to the stop point, car the CarParams (m a R of brake torque). Arrays
     or scalars; the caller applies it only while the stop is due."""
     a_req = v * v / (2.0 * np.maximum(to_stop, 0.2))
     now = (v > 0.0) & (to_stop < 20.0) & ((a_req >= A_STOP) | (to_stop < 0.5))
-    frac = np.where(to_stop < 0.5, BRAKE_STOP, np.minimum(brake_per_a * a_req, BRAKE_STOP))
+    per_a = car.m_total * car.tyre.R / car.brakes.M_brake_max           # [s^2/m]
+    frac = np.where(to_stop < 0.5, BRAKE_STOP, np.minimum(per_a * a_req, BRAKE_STOP))
     return now, frac
+
 
 def race_from_env(env="SilesiaLap", config=None, *, wind_speed=0.0, wind_from_deg=0.0,
                   stop_at=STOP_POINT, name=None) -> CircuitRace:

@@ -163,7 +163,6 @@ class ScheduleDriver(BasePolicy):
         first = [int(np.argmax(self.drive & (self.xm > xl))) for xl in self.launch_x]
         self.launch_V = self.V_ff[first]
         self.V_pulse = float(np.median(self.V_ff[self.drive])) if self.drive.any() else 0.0
-        self.brake_per_a = p.m_total * p.tyre.R / p.brakes.M_brake_max
 
     def act(self, obs):
         d = self.dec(obs)
@@ -202,7 +201,7 @@ class ScheduleDriver(BasePolicy):
         # no drive asked and over the reference: brake (the optimum's braking, a corner)
         brake = np.where(~drive, np.clip(0.1 * (v - v_ref - 0.3), 0.0, 1.0), 0.0)
         final = due & (x > x_s - self.STOP_BRAKE_AT)
-        hard, f_stop = stop_brake(v, x_s - x, self.brake_per_a)
+        hard, f_stop = stop_brake(v, x_s - x, self.dec.params)
         hard &= due
         V = np.where(final | hard, 0.0, V)
         brake = np.where(final, np.maximum(brake, self.BRAKE_STOP), brake)
@@ -233,25 +232,13 @@ def recorded_schedule(fmt: str, params: CarParams, config: dict | None = None):
     """The nominal optimum's schedule for a freewheel car, as the open-loop rival replays it:
     the DP optimum driven by ScheduleDriver (nominal settings) on the nominal episode (no
     gusts), its (V [V], M_brake [N*m]) recorded per control period."""
-    from mvm_env.actions import action_to_inputs
-    from mvm_env.env import MVMRaceEnv
+    from ..rollout import rollout
 
     cfg = {**dict(config or {}), "format": fmt, "car": params, "randomize": False}
     cfg.pop("wind", None)
-    dec = ObsDecoder(cfg)
-    pol = ScheduleDriver(reference(fmt, params, config=config), dec)
-    env = MVMRaceEnv(config=cfg)
-    obs, _ = env.reset(seed=0)
-    acts, done = [], False
-    while not done:
-        a = pol(obs)
-        acts.append(a)
-        obs, _, term, trunc, _ = env.step(a)
-        done = term or trunc
-    env.close()
-    a = np.asarray(acts, float)
-    return action_to_inputs(a[:, 0], a[:, 1], params.battery.V_batt,
-                            params.brakes.M_brake_max)
+    pol = ScheduleDriver(reference(fmt, params, config=config), ObsDecoder(cfg))
+    tr = rollout(pol, cfg, seeds=[0], record=True)["trace"][0]
+    return tr["V"][1:], tr["M_brake"][1:]              # the trace's first sample is t = 0
 
 
 def measure(fmt: str, dv=0.05, ds=1.0, windy=0, log=print) -> dict:
