@@ -6,7 +6,9 @@
 
 Needs only Python >= 3.11. Creates .venv in the checkout, installs torch==2.13.0 first (the
 CPU build on this machine's disk; any other torch request would pull a CUDA build), then the
-project with its extras. Re-installs only when pyproject.toml changes.
+project with its extras. Re-installs only when pyproject.toml changes, or when the venv was
+last installed from another checkout (a moved or shared .venv: its editable install would
+import the other checkout's code).
 """
 
 import hashlib
@@ -33,7 +35,8 @@ def ensure_venv():
         sys.exit(f"mvm-env needs Python >= 3.11, this is {sys.version.split()[0]}")
     if not PY.exists():
         run(sys.executable, "-m", "venv", str(VENV))
-    want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes() + EXTRAS.encode()).hexdigest()
+    want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes() + EXTRAS.encode()
+                          + str(ROOT).encode()).hexdigest()
     if STAMP.exists() and STAMP.read_text() == want:
         return
     pip = [str(PY), "-m", "pip", "install", "--disable-pip-version-check", "-q"]

@@ -2,10 +2,12 @@
 on held-out seeds.
 
     python benchmarks/replan_freewheel.py [--format SilesiaLap] [--seeds 1000000-1000019]
-        [--fit-mass]
+        [--no-mass] [--replan-at 150,250,400,600,800,1000] [--oracle] [--no-tracker]
 
-Per seed: the fitted day (driver mass, rolling scale, wind) beside the episode's true one,
-and both drivers' (J - J*_c) / J*_c; the means over the finishers.
+--oracle: re-plan at the same points on the episode's true car and steady wind instead of the
+fitted ones (what the identification could at best give). Per seed: the last fitted day
+(driver mass, rolling scale, wind) beside the episode's true one, and each driver's
+(J - J*_c) / J*_c; the means over the finishers.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import argparse
 import json
 
 import numpy as np
+
+DAY = ("m_driver", "roll_scale", "wind_speed", "wind_from_deg")
 
 
 def main(argv=None):
@@ -27,7 +31,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--format", default="SilesiaLap")
     ap.add_argument("--seeds", default="1000000-1000019")
-    ap.add_argument("--fit-mass", action="store_true", help="fit the driver's mass too")
+    ap.add_argument("--no-mass", action="store_true", help="keep the nominal driver's mass")
+    ap.add_argument("--replan-at", help="comma-separated distances [m] (default: the driver's)")
+    ap.add_argument("--oracle", action="store_true", help="re-plan on the true day")
+    ap.add_argument("--no-tracker", action="store_true", help="leave out the plan tracker")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args(argv)
     seeds = parse_seeds(a.seeds)
@@ -35,11 +42,19 @@ def main(argv=None):
     cfg = {"format": a.format, "car": car, "randomize": True}
     J = np.array([episode_optimum(a.format, s, params=car, solve=False)["J_star_Wh"]
                   for s in seeds])
-    rp = ReplanDriver(ObsDecoder({"format": a.format, "car": car}), fit_mass=a.fit_mass)
+    known = [read_episode(a.format, s, params=car)["known"] for s in seeds]
+    at = tuple(float(x) for x in a.replan_at.split(",")) if a.replan_at else None
+
+    class Oracle(ReplanDriver):
+        def day(self, row, j):
+            return {q: known[j][q] for q in DAY}
+
+    dec = ObsDecoder({"format": a.format, "car": car})
+    rp = (Oracle if a.oracle else ReplanDriver)(dec, replan_at=at, fit_mass=not a.no_mass)
     out = {}
-    for name, pol in (("replan", rp), ("plan_tracker",
-                                       freewheel_tracker(ObsDecoder({"format": a.format,
-                                                                     "car": car})))):
+    drivers = [("replan", rp)] + ([] if a.no_tracker else [("plan_tracker",
+                                                             freewheel_tracker(dec))])
+    for name, pol in drivers:
         r = rollout(pol, cfg, seeds=seeds)["race"]
         fin = np.asarray(r["finished"], bool)
         over = np.where(fin, np.asarray(r["energy_Wh"], float) / J - 1.0, np.nan)
@@ -48,16 +63,13 @@ def main(argv=None):
               f"finishers {100 * np.nanmean(over):+.2f} %")
     rows = []
     for j, s in enumerate(seeds):
-        k = read_episode(a.format, s, params=car)["known"]
-        rows.append({"seed": s, "true": {q: k[q] for q in ("m_driver", "roll_scale",
-                                                           "wind_speed", "wind_from_deg")},
-                     "fit": rp.fits.get(j, {}),
-                     "replan": float(out["replan"][j]),
-                     "plan_tracker": float(out["plan_tracker"][j])})
+        rows.append({"seed": s, "true": {q: known[j][q] for q in DAY},
+                     "fit": (rp.fits.get(j) or [{}])[-1],
+                     **{name: float(out[name][j]) for name in out}})
     for r in rows:
         print(r["seed"], "true", {q: round(v, 2) for q, v in r["true"].items()}, "fit",
               {q: round(v, 2) for q, v in r["fit"].items() if q in r["true"]},
-              f"replan {100 * r['replan']:+.2f} %, plan tracker {100 * r['plan_tracker']:+.2f} %")
+              ", ".join(f"{name} {100 * r[name]:+.2f} %" for name in out))
     if a.json:
         with open(a.json, "w") as fh:
             json.dump({"rows": rows, "fits": rp.fits}, fh, indent=1, default=float)

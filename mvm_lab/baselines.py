@@ -54,9 +54,9 @@ FORMATS = STRAIGHT_FORMATS + CIRCUIT_FORMATS
 S_PEAK = 0.10   # [-] Pacejka peak slip of the default tyre (c3 = 7.936, c4 = -10)
 #: names get_baseline accepts; "strong" = the best tuned controller of the format
 BASELINES = ("idle", "full", "constant", "traction", "pulse_glide", "adaptive_cruise",
-             "launch_cruise", "plan_tracker", "strong")
+             "launch_cruise", "plan_tracker", "replan", "strong")
 #: circuit drivers that are not tuned: their parameters are the defaults of their class
-UNTUNED = ("plan_tracker",)
+UNTUNED = ("plan_tracker", "replan")
 #: tuned controllers per format (the strong baseline is the best of these)
 TUNED = {"Sprint": ("constant", "traction"), "TimeTrial": ("constant", "traction"),
          "EnergyBudget": ("constant", "traction", "pulse_glide"),
@@ -196,6 +196,13 @@ def _build(name, params_dict, decoder):
         if decoder.params.powertrain.freewheel:
             return freewheel_tracker(decoder, **params_dict)
         return PlanTracker(decoder, **params_dict)
+    if name == "replan":
+        if not decoder.params.powertrain.freewheel:
+            raise ValueError("baseline = 'replan': a freewheel car's driver (it re-solves the "
+                             "freewheel DP); the paper's car has plan_tracker")
+        from .replan import ReplanDriver
+
+        return ReplanDriver(decoder, **params_dict)
     if decoder.course is not None:
         from .circuit_baselines import build
 

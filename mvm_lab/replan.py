@@ -18,10 +18,19 @@ file, which a team has. ``ReplanDriver``:
 2. records, in every period where the car glides decoupled above 2 m/s (``coupled`` = 0, no
    voltage or brake asked, no curvature over 0.02 1/m), the speed, the acceleration (the
    period's speed difference) and where it is;
-3. at ``fit_m`` metres (default 400 m, 30 % of the first lap) fits the four unknowns by least
-   squares on the reduced model's glide (``qs.coast_accel``), within the env's ranges;
-4. re-solves the DP of the whole race for the fitted car and wind (8 s a lap) and from then on
-   follows that schedule (its clock, the pace floor and the stop as before).
+3. at each of ``replan_at`` (default: 150, 250, 400, 600, 800 and 1000 m on one lap; 400 m
+   and the ends of laps 1 and 2 in a race of laps, where each re-plan takes 11 times longer
+   and the first lap is a small part of the race) fits the unknowns to all glides so far
+   (``fit_day``): the most probable day under a prior, the env's documented ranges as a team
+   knows them, so that the first glides, along two or three headings, move the plan only as
+   far as they can tell;
+4. re-solves the rest of the race from the car's own state (``qs.DP.solve_from``: the next
+   node at the car's speed, the time left; 2 s a lap) for the fitted car and wind, and from
+   then on follows that schedule (its clock, the pace floor and the stop as before).
+
+A re-plan from the start instead would put the car behind or ahead of the new schedule's
+clock, and that catch-up costs more than knowing the day saves (docs/circuit_metrics.md
+section 6).
 
 Only the observation and the nominal car are used: the env's draw is not read. It is a
 policy (obs -> action) with per-row state, like the circuit baselines.
@@ -35,15 +44,35 @@ import numpy as np
 
 from .policy import BasePolicy, ObsDecoder
 
-FIT_M = 400.0          # [m] fit and re-plan once this far into the race
-MIN_SAMPLES = 60       # glide periods needed to fit (else it keeps the nominal schedule)
+REPLAN_AT = (150.0, 250.0, 400.0, 600.0, 800.0, 1000.0)   # [m] one lap
+REPLAN_AT_RACE = (400.0,)  # [m] a race of laps, then at the ends of laps 1 and 2
+MIN_SAMPLES = 60       # glide periods needed to fit (else it keeps the schedule)
 BOUNDS = {"m_driver": (50.0, 100.0), "roll_scale": (0.6, 1.5)}
 W_MAX = 8.0            # [m/s] bound of each wind component
+#: a glide's acceleration error [m/s^2] (the fits' rms) and how long the gusts keep it [s]:
+#: samples within T_CORR are one measurement, not many
+SIGMA_A, T_CORR = 0.015, 5.0
 
 
-def fit_day(samples: dict, params, track, fit_mass=True) -> dict:
-    """Least-squares (m_driver, roll_scale, U, W) from glide samples {s, v, a, grade, kappa}
-    (fit_mass False: m_driver stays the nominal car's)."""
+def prior_sd():
+    """The prior's standard deviations: the env's uniform draws (mvm_env.config
+    RANDOMIZE_RANGES, mvm_env.conditions WIND_RANGES) as a team knows them; each wind
+    component of a speed U(0, b) in a uniform direction has sd b / sqrt(6)."""
+    from mvm_env.conditions import WIND_RANGES
+    from mvm_env.config import RANDOMIZE_RANGES
+
+    sd = {k: (RANDOMIZE_RANGES[k][1] - RANDOMIZE_RANGES[k][0]) / math.sqrt(12.0)
+          for k in ("m_driver", "roll_scale")}
+    sd["wind"] = WIND_RANGES["speed"][1] / math.sqrt(6.0)
+    return sd
+
+
+def fit_day(samples: dict, params, track, fit_mass=True, dt=None) -> dict:
+    """The most probable (m_driver, roll_scale, U, W) given glide samples {s, v, a, grade,
+    kappa} and the prior (``prior_sd``, centred on the nominal car and no wind): least squares
+    on the reduced model's glide, each sample weighted 1 / (SIGMA_A sqrt(T_CORR / dt)) (dt:
+    the sampling period; None: independent samples). fit_mass False: m_driver stays the
+    nominal car's."""
     from scipy.optimize import least_squares
 
     from mvm_env.conditions import Wind, wind_components
@@ -57,6 +86,8 @@ def fit_day(samples: dict, params, track, fit_mass=True) -> dict:
     # the head wind is linear in the wind vector: U x (a unit wind from 0 deg) + W x (from 90)
     e0, e90 = (wind_components(Wind(speed=1.0, from_deg=b), h)[0] for b in (0.0, 90.0))
     m0 = float(params.body.m_driver)
+    sd = prior_sd()
+    w_data = 1.0 / (SIGMA_A * math.sqrt(max(1.0, T_CORR / dt) if dt else 1.0))
 
     def model(th):
         m, roll, U, W = th if fit_mass else (m0, *th)
@@ -69,39 +100,54 @@ def fit_day(samples: dict, params, track, fit_mass=True) -> dict:
     x0 = [float(params.tyre.roll_scale), 0.0, 0.0]
     lo = [BOUNDS["roll_scale"][0], -W_MAX, -W_MAX]
     hi = [BOUNDS["roll_scale"][1], W_MAX, W_MAX]
-    scale = [0.1, 1.0, 1.0]
+    prior = [sd["roll_scale"], sd["wind"], sd["wind"]]
     if fit_mass:
         x0, lo, hi = [m0] + x0, [BOUNDS["m_driver"][0]] + lo, [BOUNDS["m_driver"][1]] + hi
-        scale = [10.0] + scale
-    r = least_squares(lambda th: model(th) - a, x0, bounds=(lo, hi), x_scale=scale,
-                      loss="soft_l1", f_scale=0.05)
+        prior = [sd["m_driver"]] + prior
+    th0, prior = np.array(x0), np.array(prior)
+
+    def residuals(th):
+        return np.concatenate([w_data * (model(th) - a), (th - th0) / prior])
+
+    r = least_squares(residuals, x0, bounds=(lo, hi), x_scale=prior, loss="soft_l1",
+                      f_scale=3.0)
     m, roll, U, W = r.x if fit_mass else (m0, *r.x)
+    rms = float(np.sqrt(np.mean((r.fun[:len(v)] / w_data) ** 2)))
     return {"m_driver": float(m), "roll_scale": float(roll),
             "wind_speed": math.hypot(U, W), "wind_from_deg": math.degrees(math.atan2(W, U)) % 360,
-            "rms": float(np.sqrt(np.mean(r.fun ** 2))), "n": int(len(v))}
+            "rms": rms, "n": int(len(v))}
 
 
 class ReplanDriver(BasePolicy):
-    """The nominal schedule until ``fit_m``, then the DP of the fitted day (module docstring)."""
+    """The nominal schedule, re-planned at each of ``replan_at`` (module docstring)."""
 
-    def __init__(self, decoder: ObsDecoder, fit_m=FIT_M, fit_mass=True, name="replan",
+    def __init__(self, decoder: ObsDecoder, replan_at=None, fit_mass=True, name="replan",
                  log=None):
+        from .optimal.env_race import race_from_env
         from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
 
         if decoder.course is None:
             raise ValueError(f"ReplanDriver: {decoder.format!r} is not a circuit format")
-        self.dec, self.fit_m, self.name, self.log = decoder, float(fit_m), name, log
-        self.fit_mass = fit_mass
-        self.fits = {}                  # row -> its first fit (diagnostics)
+        self.dec, self.name, self.log, self.fit_mass = decoder, name, log, fit_mass
+        race = race_from_env(decoder.config)
+        if replan_at is None:       # a race of laps: its first lap is a small part of it
+            L = race.lap_length
+            replan_at = REPLAN_AT if race.laps == 1 else (REPLAN_AT_RACE[0], L, 2 * L)
+        self.replan_at = np.sort(np.asarray(replan_at, float))
+        if not (self.replan_at.size and np.all(np.isfinite(self.replan_at))
+                and 0.0 < self.replan_at[0] and self.replan_at[-1] < race.distance):
+            raise ValueError(f"ReplanDriver: replan_at = {replan_at!r}: distances in "
+                             f"(0, {race.distance:.1f}) m")
         self.nominal = ScheduleDriver(reference(decoder.format, decoder.params,
                                                 config=decoder.config), decoder, **WINDY_DRIVER)
         self.reset()
 
     def reset(self):
         self._rows = None
+        self.fits = {}                  # row -> its first episode's fits, in order
 
     def _fresh(self):
-        return {"driver": self.nominal, "prev": None, "fitted": None,
+        return {"driver": self.nominal, "prev": None, "next": 0, "fits": [],
                 "samples": {k: [] for k in ("s", "v", "a", "grade", "kappa")}}
 
     def act(self, obs):
@@ -115,9 +161,10 @@ class ReplanDriver(BasePolicy):
             if d["t"][j] <= 0.5 * self.dec.control_dt:
                 row = self._rows[j] = self._fresh()
             self._record(row, d, j)
-            if row["fitted"] is None and d["x"][j] >= self.fit_m:
-                self._replan(row)
-                self.fits.setdefault(j, row["fitted"])
+            k = row["next"]
+            if k < self.replan_at.size and d["x"][j] >= self.replan_at[k]:
+                row["next"] = int(np.searchsorted(self.replan_at, d["x"][j], side="right"))
+                self._replan(row, d, j)
             out[j] = row["driver"].act(obs[j:j + 1])[0]
             row["prev"] = (d["x"][j], d["v"][j], out[j].copy(), d["grade_0m"][j],
                            d["kappa_0m"][j], d["s_lap"][j])
@@ -125,7 +172,7 @@ class ReplanDriver(BasePolicy):
 
     def _record(self, row, d, j):
         p = row["prev"]
-        if p is None or row["fitted"] is not None:
+        if p is None:
             return
         x0, v0, a_prev, g0, k0, s0 = p
         glide = (a_prev[0] <= -1.0 + 1e-6) and (a_prev[1] <= 0.0) and d["coupled"][j] < 0.5
@@ -137,22 +184,36 @@ class ReplanDriver(BasePolicy):
             sm["grade"].append(0.5 * (g0 + d["grade_0m"][j]))
             sm["kappa"].append(0.5 * (k0 + d["kappa_0m"][j]))
 
-    def _replan(self, row):
+    def day(self, row, j):
+        """The fitted day {m_driver, roll_scale, wind_speed, wind_from_deg, ...}, or None
+        while the glides are too few."""
+        sm = row["samples"]
+        if len(sm["v"]) < MIN_SAMPLES:
+            return None
+        return fit_day(sm, self.dec.params, self.dec.course.track, fit_mass=self.fit_mass,
+                       dt=self.dec.control_dt)
+
+    def _replan(self, row, d, j):
+        """Re-solve the rest of the race from the car's state for the day fitted so far."""
         from .optimal.env_race import race_from_env
         from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, qs_car
         from .optimal.qs import DP
 
-        sm = row["samples"]
-        if len(sm["v"]) < MIN_SAMPLES:
-            row["fitted"] = {"n": len(sm["v"]), "kept": "nominal"}
+        day = self.day(row, j)
+        # the rollout steps a finished row on into its next episode: keep the first's fits
+        if not row["fits"]:
+            self.fits.setdefault(j, row["fits"])
+        if day is None:
+            row["fits"].append({"x": float(d["x"][j]), "n": len(row["samples"]["v"]),
+                                "kept": "schedule"})
             return
         p = self.dec.params
-        day = fit_day(sm, p, self.dec.course.track, fit_mass=self.fit_mass)
         car = p.replace(m_driver=day["m_driver"], roll_scale=day["roll_scale"])
         race = race_from_env(self.dec.config, wind_speed=day["wind_speed"],
                              wind_from_deg=day["wind_from_deg"])
-        res = DP(race, qs_car(car), dv=0.05, ds=1.0).solve()
+        res = DP(race, qs_car(car), dv=0.05, ds=1.0).solve_from(
+            float(d["x"][j]), float(d["v"][j]), float(d["t"][j]), bool(d["coupled"][j] > 0.5))
         row["driver"] = ScheduleDriver(res, self.dec, **WINDY_DRIVER)
-        row["fitted"] = dict(day, J_plan_Wh=res.Wh)
+        row["fits"].append(dict(day, x=float(d["x"][j]), J_rest_Wh=res.Wh))
         if self.log:
-            self.log(f"[replan] {day} -> plan {res.Wh:.3f} Wh")
+            self.log(f"[replan] row {j} at {d['x'][j]:.0f} m: {day} -> rest {res.Wh:.3f} Wh")

@@ -164,3 +164,23 @@ def test_replay_makes_the_stop_and_finishes():
     rp = replay(r, spec, log=lambda *a: None)
     assert rp["crash"] is None and rp["finished"] and rp["within_limit"] and rp["stops_made"]
     assert abs(rp["gap"]) < 0.05
+
+
+def test_solve_from_a_state_on_the_optimum_continues_it_and_meets_the_time_left():
+    """Bellman: the rest of the race from the optimum's own state at a node is the optimum's
+    rest (same speeds, glides and stop); from a slower state it still finishes in time."""
+    spec = CircuitRace("section", lap_length=600.0, time_limit=600.0 / 6.0, stops=(450.0,))
+    dp = DP(spec, QSCar.from_params(freewheel=True), dv=0.1, ds=4.0)
+    r = dp.solve()
+    k = int(np.searchsorted(r.x, 200.0))
+    rest = dp.solve_from(r.x[k], r.v[k], r.t[k], coupled=r.mode[k - 1] == 0)
+    assert rest.x[0] == r.x[k] and rest.t[0] == pytest.approx(r.t[k])
+    np.testing.assert_allclose(rest.v, r.v[k:], atol=1e-9)
+    assert np.array_equal(rest.mode, r.mode[k:])
+    assert rest.T == pytest.approx(r.T, abs=1e-6)
+    late = dp.solve_from(r.x[k], 0.8 * r.v[k], r.t[k] + 5.0)
+    assert late.T <= spec.time_limit + 1e-9 and late.v[0] == pytest.approx(0.8 * r.v[k])
+    assert late.v[int(np.argmin(np.abs(late.x - 450.0)))] == 0.0
+    assert np.sum(late.P * np.diff(late.t)) > np.sum(rest.P * np.diff(rest.t))
+    with pytest.raises(CircuitSpecError, match="solve_from: x = 700"):
+        dp.solve_from(700.0, 5.0, 50.0)

@@ -1,14 +1,19 @@
-"""The identify-and-re-plan driver's identification: a glide's deceleration gives back the
-rolling scale and the steady wind it was made with."""
+"""The identify-and-re-plan driver: a glide's deceleration gives back the rolling scale and
+the steady wind it was made with; the driver that re-plans on them beats the nominal
+schedule on a windy day."""
 
 import numpy as np
 import pytest
 
 from mvm_env import CarParams
 from mvm_env.conditions import Wind, wind_components
+from mvm_env.params import load_car
 from mvm_env.track import get_track
+from mvm_lab.baselines import get_baseline
 from mvm_lab.optimal.qs import QSCar, coast_accel
-from mvm_lab.replan import fit_day
+from mvm_lab.policy import ObsDecoder
+from mvm_lab.replan import ReplanDriver, fit_day
+from mvm_lab.rollout import rollout
 
 
 def test_fit_day_recovers_rolling_and_wind_from_glides():
@@ -30,3 +35,49 @@ def test_fit_day_recovers_rolling_and_wind_from_glides():
     assert day["wind_speed"] == pytest.approx(3.0, abs=0.3)
     assert abs((day["wind_from_deg"] - 100.0 + 180) % 360 - 180) < 10.0
     assert day["m_driver"] == CarParams().body.m_driver
+
+
+def test_with_no_glides_the_prior_keeps_the_nominal_day():
+    track = get_track("silesia_ring_2025")
+    s = np.linspace(100.0, 130.0, 5)                    # a few samples along one heading
+    v = np.full(5, 7.0)
+    car = QSCar.from_params(CarParams())
+    grade = np.interp(s, np.arange(track.n) * track.ds, track.grade)
+    a = np.array([coast_accel(v[i], grade[i], 0.0, 0.0, False, car.c, *car.M_res,
+                              *car.mu_roll) for i in range(5)]) - 0.05   # 'a head wind'
+    day = fit_day({"s": s, "v": v, "a": a, "grade": grade, "kappa": np.zeros(5)},
+                  CarParams(), track, dt=0.1)
+    # five correlated samples are one measurement: the day moves, but stays near the prior
+    assert day["wind_speed"] < 3.0 and 0.8 < day["roll_scale"] < 1.25
+
+
+def _race(policy, seed):
+    cfg = {"format": "SilesiaLap", "car": load_car("freewheel"), "randomize": True}
+    r = rollout(policy, cfg, seeds=[seed])["race"]
+    return {k: r[k][0] for k in ("finished", "energy_Wh")}
+
+
+def test_the_driver_learns_a_windy_day_and_beats_the_nominal_schedule():
+    """Held-out seed 1000003: a 3.7 m/s wind from 88 deg; the nominal pulse schedule followed
+    closed loop spends 20 % over the day's optimum."""
+    dec = ObsDecoder({"format": "SilesiaLap", "car": load_car("freewheel")})
+    rp = ReplanDriver(dec, replan_at=(150.0, 400.0, 800.0))
+    r = _race(rp, 1000003)
+    nominal = _race(get_baseline("plan_tracker", "SilesiaLap", load_car("freewheel")), 1000003)
+    assert r["finished"] and nominal["finished"]
+    assert r["energy_Wh"] < 0.93 * nominal["energy_Wh"]
+    fits = rp.fits[0]
+    assert [f["x"] >= x for f, x in zip(fits, (150.0, 400.0, 800.0))] == [True] * 3
+    last = fits[-1]
+    assert last["wind_speed"] == pytest.approx(3.67, abs=0.8)
+    assert abs((last["wind_from_deg"] - 88.0 + 180.0) % 360.0 - 180.0) < 35.0
+
+
+def test_bad_settings_are_named():
+    dec = ObsDecoder({"format": "SilesiaLap", "car": load_car("freewheel")})
+    with pytest.raises(ValueError, match="replan_at"):
+        ReplanDriver(dec, replan_at=(150.0, 5000.0))
+    with pytest.raises(ValueError, match="not a circuit format"):
+        ReplanDriver(ObsDecoder({"format": "Sprint", "car": load_car("freewheel")}))
+    with pytest.raises(ValueError, match="freewheel car's driver"):
+        get_baseline("replan", "SilesiaLap")

@@ -643,16 +643,18 @@ class DP:
     def _idx(self, v):
         return int(round(v / self.dv))
 
-    def _pass(self, lam, fixed_idx, J_end):
+    def _pass(self, lam, fixed_idx, J_end, ks=0):
+        """Cost-to-go J[k - ks] at the nodes k = ks..N."""
         self.passes += 1
         cr = self.course
+        ds, road_id, fixed_idx = cr.ds[ks:], cr.road_id[ks:], fixed_idx[ks:]
         if len(self._band) == 1:
             lo, cnt, off = next(iter(self._band.values()))
-            return _dp_pass(self.vg, self.dv, cr.ds, cr.road_id, self.costs, self.vco, lo, cnt,
+            return _dp_pass(self.vg, self.dv, ds, road_id, self.costs, self.vco, lo, cnt,
                             off, fixed_idx, J_end, lam, self.spin, self.nm)
         # runs of steps with equal ds (the laps split at their stops), last run first
-        N = len(cr.ds)
-        keys = [round(float(d), 12) for d in cr.ds]
+        N = len(ds)
+        keys = [round(float(d), 12) for d in ds]
         Jall = np.empty((N + 1, len(self.vg), self.nm))
         J = J_end
         k1 = N
@@ -661,36 +663,33 @@ class DP:
             while k0 > 0 and keys[k0 - 1] == keys[k1 - 1]:
                 k0 -= 1
             lo, cnt, off = self._band[keys[k1 - 1]]
-            Jall[k0:k1 + 1] = _dp_pass(self.vg, self.dv, cr.ds[k0:k1], cr.road_id[k0:k1],
+            Jall[k0:k1 + 1] = _dp_pass(self.vg, self.dv, ds[k0:k1], road_id[k0:k1],
                                        self.costs, self.vco, lo, cnt, off,
                                        fixed_idx[k0:k1 + 1], J, lam, self.spin, self.nm)
             J = Jall[k0]
             k1 = k0
         return Jall
 
-    def _forward(self, Jall, lam, fixed_idx, v0, mp0):
+    def _forward(self, Jall, lam, fixed_idx, v0, mp0, ks=0):
         cr = self.course
+        ds = cr.ds[ks:]
         v, mode, P, I, V, Es, ok = _forward_pass(
-            self.vg, self.dv, cr.ds, cr.road_id, cr.grade, cr.kappa, cr.w_head, Jall,
-            fixed_idx, lam, self.spin, self.nm, self.a_min, self.a_max, v0, mp0,
+            self.vg, self.dv, ds, cr.road_id[ks:], cr.grade, cr.kappa, cr.w_head, Jall,
+            fixed_idx[ks:], lam, self.spin, self.nm, self.a_min, self.a_max, v0, mp0,
             *self.car.args())
         if not ok:
             raise CircuitSpecError(f"{self.spec.name}: the forward pass found no transition")
         vs = v[1:] + v[:-1]
-        dt = 2 * cr.ds / vs
-        a = (v[1:] ** 2 - v[:-1] ** 2) / (2 * cr.ds)
+        dt = 2 * ds / vs
+        a = (v[1:] ** 2 - v[:-1] ** 2) / (2 * ds)
         t = np.concatenate([[0.0], np.cumsum(dt)])
         n_spin = int(np.sum((Es > 0) & (v[:-1] > 0)))
         return dict(E=float(np.sum(P * dt) + Es.sum()), T=float(t[-1]), v=v, t=t, mode=mode,
                     P=P, I=I, V=V, a=a, spin_ups=n_spin)
 
-    def solve_fixed(self, v0=None, v_end=None, mode0=None, end_mode=None, lam_hi=None,
-                    tol=1e-5):
-        """Least energy within the time limit with v(0) = v0 and v(D) = v_end (None: the
-        spec's rule: standing start 0, free end or end_stop 0); mode0, end_mode: a freewheel
-        car's coupling before the first and in the last step (None: decoupled at the start,
-        free at the end). Returns (E at the limit [J], the feasible run, lambda, lambda_hi)."""
-        cr, T_lim = self.course, self.spec.time_limit
+    def _ends(self, v0=None, v_end=None, end_mode=None):
+        """(fixed_idx per node, J_end): the course's fixed speeds, v0 and v_end on the grid."""
+        cr = self.course
         fixed_idx = np.full(len(cr.x), -1, np.int64)
         for k, f in enumerate(cr.fixed):
             if not np.isnan(f):
@@ -699,25 +698,17 @@ class DP:
             fixed_idx[0] = self._idx(v0)
         if v_end is not None:
             fixed_idx[-1] = self._idx(v_end)
-        if fixed_idx[0] < 0:
-            raise CircuitSpecError("the start speed is free: give v0 (flying) or a standing "
-                                   "start")
         J_end = np.zeros((len(self.vg), self.nm))
         if fixed_idx[-1] >= 0:
             J_end[:] = INF
             J_end[fixed_idx[-1], :] = 0.0
         if end_mode is not None and self.nm == 2:
             J_end[:, 1 - end_mode] = INF
-        j0 = fixed_idx[0]
-        mp0 = (1 if mode0 is None else mode0) if self.nm == 2 else 0
+        return fixed_idx, J_end
 
-        def run(lam):
-            Jall = self._pass(lam, fixed_idx, J_end)
-            if Jall[0, j0, mp0] >= INF:
-                raise CircuitSpecError(f"{self.spec.name}: no schedule on this grid meets the "
-                                       "speed constraints")
-            return self._forward(Jall, lam, fixed_idx, self.vg[j0], mp0)
-
+    def _bisect(self, run, T_lim, lam_hi=None, tol=1e-5):
+        """The least lambda whose run(lambda) finishes within T_lim: (E interpolated to T_lim,
+        that run, lambda); None if the guess lam_hi was not above it."""
         hi = lam_hi or 200.0
         r_hi = run(hi)
         while r_hi["T"] > T_lim:
@@ -731,7 +722,7 @@ class DP:
             lo = 0.5 * hi
             r_lo = run(lo)
             if r_lo["T"] <= T_lim:
-                return self.solve_fixed(v0, v_end, mode0, end_mode, None, tol)
+                return None
         for _ in range(50):
             if r_lo is not None and r_lo["T"] - r_hi["T"] < tol * T_lim:
                 break
@@ -747,7 +738,57 @@ class DP:
         if r_lo is not None and r_lo["T"] > r_hi["T"]:
             f = (T_lim - r_hi["T"]) / (r_lo["T"] - r_hi["T"])
             E = r_hi["E"] + f * (r_lo["E"] - r_hi["E"])
-        return E, r_hi, hi, hi
+        return E, r_hi, hi
+
+    def solve_fixed(self, v0=None, v_end=None, mode0=None, end_mode=None, lam_hi=None,
+                    tol=1e-5):
+        """Least energy within the time limit with v(0) = v0 and v(D) = v_end (None: the
+        spec's rule: standing start 0, free end or end_stop 0); mode0, end_mode: a freewheel
+        car's coupling before the first and in the last step (None: decoupled at the start,
+        free at the end). Returns (E at the limit [J], the feasible run, lambda, lambda_hi)."""
+        fixed_idx, J_end = self._ends(v0, v_end, end_mode)
+        if fixed_idx[0] < 0:
+            raise CircuitSpecError("the start speed is free: give v0 (flying) or a standing "
+                                   "start")
+        j0 = fixed_idx[0]
+        mp0 = (1 if mode0 is None else mode0) if self.nm == 2 else 0
+
+        def run(lam):
+            Jall = self._pass(lam, fixed_idx, J_end)
+            if Jall[0, j0, mp0] >= INF:
+                raise CircuitSpecError(f"{self.spec.name}: no schedule on this grid meets the "
+                                       "speed constraints")
+            return self._forward(Jall, lam, fixed_idx, self.vg[j0], mp0)
+
+        out = self._bisect(run, self.spec.time_limit, lam_hi, tol)
+        if out is None:
+            return self.solve_fixed(v0, v_end, mode0, end_mode, None, tol)
+        E, r, lam = out
+        return E, r, lam, lam
+
+    def solve_from(self, x, v, t, coupled=False) -> DPResult:
+        """The rest of the race from a car at x [m] with speed v [m/s] at time t [s] (a
+        freewheel car's coupling): the optimum from the next node, reached at v, within the
+        time left. Its x and t are the race's (x[0] that node, t[0] the time there)."""
+        t_start = time.perf_counter()
+        cr = self.course
+        ks = int(np.searchsorted(cr.x, x - 1e-9))
+        if not (0.0 <= x and ks < len(cr.ds) and math.isfinite(v) and v >= 0.0):
+            raise CircuitSpecError(f"solve_from: x = {x!r} m, v = {v!r} m/s: need 0 <= x < "
+                                   f"{cr.x[-2]:.1f} m and v >= 0")
+        t0 = t + (cr.x[ks] - x) / max(v, 0.5)
+        fixed_idx, J_end = self._ends()
+        fixed_idx[ks] = -1                          # the car's own speed, off the grid
+        mp0 = (0 if coupled else 1) if self.nm == 2 else 0
+
+        def run(lam):
+            return self._forward(self._pass(lam, fixed_idx, J_end, ks), lam, fixed_idx, v,
+                                 mp0, ks)
+
+        E, r, lam = self._bisect(run, self.spec.time_limit - t0)
+        return DPResult(self.spec, E, r["E"], t0 + r["T"], cr.x[ks:], r["v"], t0 + r["t"],
+                        r["mode"], r["P"], r["I"], r["V"], r["a"], lam, self.dv, self.ds,
+                        time.perf_counter() - t_start + self.setup_seconds, r["spin_ups"])
 
     def solve(self) -> DPResult:
         t0 = time.perf_counter()
