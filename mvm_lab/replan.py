@@ -26,7 +26,8 @@ file, which a team has. ``ReplanDriver``:
    far as they can tell;
 4. re-solves the rest of the race from the car's own state (``qs.DP.solve_from``: the next
    node at the car's speed, the time left; 2 s a lap) for the fitted car and wind, and from
-   then on follows that schedule (its clock, the pace floor and the stop as before).
+   then on follows that schedule (its clock, the pace floor and the stop as before). A car
+   too late for any schedule keeps the one it has, whose pace floor drives it home.
 
 A re-plan from the start instead would put the car behind or ahead of the new schedule's
 clock, and that catch-up costs more than knowing the day saves (docs/circuit_metrics.md
@@ -197,6 +198,7 @@ class ReplanDriver(BasePolicy):
         """Re-solve the rest of the race from the car's state for the day fitted so far."""
         from .optimal.env_race import race_from_env
         from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, qs_car
+        from .optimal.circuit_spec import CircuitSpecError
         from .optimal.qs import DP
 
         day = self.day(row, j)
@@ -211,8 +213,13 @@ class ReplanDriver(BasePolicy):
         car = p.replace(m_driver=day["m_driver"], roll_scale=day["roll_scale"])
         race = race_from_env(self.dec.config, wind_speed=day["wind_speed"],
                              wind_from_deg=day["wind_from_deg"])
-        res = DP(race, qs_car(car), dv=0.05, ds=1.0).solve_from(
-            float(d["x"][j]), float(d["v"][j]), float(d["t"][j]), bool(d["coupled"][j] > 0.5))
+        try:
+            res = DP(race, qs_car(car), dv=0.05, ds=1.0).solve_from(
+                float(d["x"][j]), float(d["v"][j]), float(d["t"][j]),
+                bool(d["coupled"][j] > 0.5))
+        except CircuitSpecError as e:     # too late for any schedule: the pace floor's job
+            row["fits"].append(dict(day, x=float(d["x"][j]), kept="schedule", error=str(e)))
+            return
         row["driver"] = ScheduleDriver(res, self.dec, **WINDY_DRIVER)
         row["fits"].append(dict(day, x=float(d["x"][j]), J_rest_Wh=res.Wh))
         if self.log:

@@ -81,3 +81,18 @@ def test_bad_settings_are_named():
         ReplanDriver(ObsDecoder({"format": "Sprint", "car": load_car("freewheel")}))
     with pytest.raises(ValueError, match="freewheel car's driver"):
         get_baseline("replan", "SilesiaLap")
+
+
+def test_a_car_too_late_for_any_schedule_keeps_the_one_it_has():
+    dec = ObsDecoder({"format": "SilesiaLap", "car": load_car("freewheel")})
+    rp = ReplanDriver(dec, replan_at=(400.0,))
+    rp.act(np.zeros((1, len(dec.names)), np.float32))            # one row
+    row = rp._rows[0]
+    rp.day = lambda row, j: {"m_driver": 75.0, "roll_scale": 1.0, "wind_speed": 0.0,
+                             "wind_from_deg": 0.0}
+    T = float(dec.task.time_limit)
+    d = {"x": np.array([400.0]), "v": np.array([1.0]), "t": np.array([T - 5.0]),
+         "coupled": np.array([1.0])}
+    rp._replan(row, d, 0)
+    assert row["driver"] is rp.nominal
+    assert row["fits"][-1]["kept"] == "schedule" and "finishes" in row["fits"][-1]["error"]
