@@ -133,10 +133,11 @@ class ReplanDriver(BasePolicy):
         race = race_from_env(decoder.config)
         if replan_at is None:       # a race of laps: its first lap is a small part of it
             L = race.lap_length
-            replan_at = REPLAN_AT if race.laps == 1 else (REPLAN_AT_RACE[0], L, 2 * L)
+            at = REPLAN_AT if race.laps == 1 else (REPLAN_AT_RACE[0], L, 2 * L)
+            replan_at = [x for x in at if x < race.distance]    # a short track: fewer
         self.replan_at = np.sort(np.asarray(replan_at, float))
-        if not (self.replan_at.size and np.all(np.isfinite(self.replan_at))
-                and 0.0 < self.replan_at[0] and self.replan_at[-1] < race.distance):
+        if not (np.all(np.isfinite(self.replan_at)) and np.all(self.replan_at > 0.0)
+                and np.all(self.replan_at < race.distance)):
             raise ValueError(f"ReplanDriver: replan_at = {replan_at!r}: distances in "
                              f"(0, {race.distance:.1f}) m")
         self.nominal = ScheduleDriver(reference(decoder.format, decoder.params,

@@ -182,5 +182,8 @@ def test_solve_from_a_state_on_the_optimum_continues_it_and_meets_the_time_left(
     assert late.T <= spec.time_limit + 1e-9 and late.v[0] == pytest.approx(0.8 * r.v[k])
     assert late.v[int(np.argmin(np.abs(late.x - 450.0)))] == 0.0
     assert np.sum(late.P * np.diff(late.t)) > np.sum(rest.P * np.diff(rest.t))
+    k_s = int(np.argmin(np.abs(r.x - 450.0)))
+    near = dp.solve_from(449.0, 3.0, r.t[k_s] - 0.5)     # 1 m before the stop, still rolling
+    assert near.x[0] < 449.0 and near.v[int(np.argmin(np.abs(near.x - 450.0)))] == 0.0
     with pytest.raises(CircuitSpecError, match="solve_from: x = 700"):
         dp.solve_from(700.0, 5.0, 50.0)

@@ -73,6 +73,13 @@ def test_the_driver_learns_a_windy_day_and_beats_the_nominal_schedule():
     assert abs((last["wind_from_deg"] - 88.0 + 180.0) % 360.0 - 180.0) < 35.0
 
 
+def test_a_race_of_two_laps_replans_at_400_m_and_the_end_of_lap_1():
+    dec = ObsDecoder({"format": "SilesiaRace", "laps": 2, "car": load_car("freewheel")})
+    rp = ReplanDriver(dec)
+    L = float(dec.course.track.length)
+    np.testing.assert_allclose(rp.replan_at, [400.0, L])
+
+
 def test_bad_settings_are_named():
     dec = ObsDecoder({"format": "SilesiaLap", "car": load_car("freewheel")})
     with pytest.raises(ValueError, match="replan_at"):

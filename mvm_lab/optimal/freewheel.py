@@ -149,7 +149,9 @@ class ScheduleDriver(BasePolicy):
         self.k_v, self.k_t = k_v, k_t
         self.x, self.v = res.x, res.v
         t0 = res.t[0]                  # > 0 for the rest of a race (DP.solve_from)
-        self.t = t0 + (res.t - t0) * (res.spec.time_limit - time_margin - t0) / (res.t[-1] - t0)
+        # the margin, but never more than half of what is left of the race
+        T_end = max(res.spec.time_limit - time_margin, 0.5 * (t0 + res.t[-1]))
+        self.t = t0 + (res.t - t0) * (T_end - t0) / (res.t[-1] - t0)
         self.xm = 0.5 * (res.x[1:] + res.x[:-1])
         self.drive = res.I > V_ON
         self.V_ff = np.where(self.drive, res.V, 0.0)

@@ -776,8 +776,10 @@ class DP:
         if not (0.0 <= x and ks < len(cr.ds) and math.isfinite(v) and v >= 0.0):
             raise CircuitSpecError(f"solve_from: x = {x!r} m, v = {v!r} m/s: need 0 <= x < "
                                    f"{cr.x[-2]:.1f} m and v >= 0")
-        t0 = t + (cr.x[ks] - x) / max(v, 0.5)
         fixed_idx, J_end = self._ends()
+        if ks > 0 and fixed_idx[ks] >= 0 and x < cr.x[ks] - 1e-6:
+            ks -= 1                   # the next node is a stop: start before it, keep it
+        t0 = t + (cr.x[ks] - x) / max(v, 0.5)
         fixed_idx[ks] = -1                          # the car's own speed, off the grid
         mp0 = (0 if coupled else 1) if self.nm == 2 else 0
 
