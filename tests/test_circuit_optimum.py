@@ -185,5 +185,7 @@ def test_solve_from_a_state_on_the_optimum_continues_it_and_meets_the_time_left(
     k_s = int(np.argmin(np.abs(r.x - 450.0)))
     near = dp.solve_from(449.0, 3.0, r.t[k_s] - 0.5)     # 1 m before the stop, still rolling
     assert near.x[0] < 449.0 and near.v[int(np.argmin(np.abs(near.x - 450.0)))] == 0.0
+    with pytest.raises(CircuitSpecError, match=r"finishes .* m in the 1\.0 s left"):
+        dp.solve_from(r.x[k], 5.0, spec.time_limit - 1.0)
     with pytest.raises(CircuitSpecError, match="solve_from: x = 700"):
         dp.solve_from(700.0, 5.0, 50.0)

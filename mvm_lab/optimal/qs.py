@@ -787,7 +787,12 @@ class DP:
             return self._forward(self._pass(lam, fixed_idx, J_end, ks), lam, fixed_idx, v,
                                  mp0, ks)
 
-        E, r, lam = self._bisect(run, self.spec.time_limit - t0)
+        T_left = self.spec.time_limit - t0
+        if T_left * self.v_max < cr.x[-1] - cr.x[ks]:    # not even at v_max all the way
+            raise CircuitSpecError(f"{self.spec.name}: no schedule on this grid finishes "
+                                   f"{cr.x[-1] - cr.x[ks]:.1f} m in the {T_left:.1f} s left "
+                                   f"(v_max = {self.v_max} m/s)")
+        E, r, lam = self._bisect(run, T_left)
         return DPResult(self.spec, E, r["E"], t0 + r["T"], cr.x[ks:], r["v"], t0 + r["t"],
                         r["mode"], r["P"], r["I"], r["V"], r["a"], lam, self.dv, self.ds,
                         time.perf_counter() - t_start + self.setup_seconds, r["spin_ups"])
