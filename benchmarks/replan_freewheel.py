@@ -22,7 +22,7 @@ DAY = ("m_driver", "roll_scale", "wind_speed", "wind_from_deg")
 
 def main(argv=None):
     from mvm_env.params import load_car
-    from mvm_lab.optimal.episode import episode_optimum, parse_seeds, read_episode
+    from mvm_lab.optimal.episode import episode_optimum, parse_seeds
     from mvm_lab.plan_tracker import freewheel_tracker
     from mvm_lab.policy import ObsDecoder
     from mvm_lab.replan import ReplanDriver
@@ -40,9 +40,9 @@ def main(argv=None):
     seeds = parse_seeds(a.seeds)
     car = load_car("freewheel")
     cfg = {"format": a.format, "car": car, "randomize": True}
-    J = np.array([episode_optimum(a.format, s, params=car, solve=False)["J_star_Wh"]
-                  for s in seeds])
-    known = [read_episode(a.format, s, params=car)["known"] for s in seeds]
+    opts = [episode_optimum(a.format, s, params=car, solve=False) for s in seeds]
+    J = np.array([o["J_star_Wh"] for o in opts])
+    known = [o["known"] for o in opts]              # the episode's true car and steady wind
     at = tuple(float(x) for x in a.replan_at.split(",")) if a.replan_at else None
 
     class Oracle(ReplanDriver):

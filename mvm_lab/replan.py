@@ -46,7 +46,7 @@ import numpy as np
 from .policy import BasePolicy, ObsDecoder
 
 REPLAN_AT = (150.0, 250.0, 400.0, 600.0, 800.0, 1000.0)   # [m] one lap
-REPLAN_AT_RACE = (400.0,)  # [m] a race of laps, then at the ends of laps 1 and 2
+REPLAN_FIRST_RACE = 400.0  # [m] a race of laps, then at the ends of laps 1 and 2
 MIN_SAMPLES = 60       # glide periods needed to fit (else it keeps the schedule)
 BOUNDS = {"m_driver": (50.0, 100.0), "roll_scale": (0.6, 1.5)}
 W_MAX = 8.0            # [m/s] bound of each wind component
@@ -133,7 +133,7 @@ class ReplanDriver(BasePolicy):
         race = race_from_env(decoder.config)
         if replan_at is None:       # a race of laps: its first lap is a small part of it
             L = race.lap_length
-            at = REPLAN_AT if race.laps == 1 else (REPLAN_AT_RACE[0], L, 2 * L)
+            at = REPLAN_AT if race.laps == 1 else (REPLAN_FIRST_RACE, L, 2 * L)
             replan_at = [x for x in at if x < race.distance]    # a short track: fewer
         self.replan_at = np.sort(np.asarray(replan_at, float))
         if not (np.all(np.isfinite(self.replan_at)) and np.all(self.replan_at > 0.0)
