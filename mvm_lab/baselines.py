@@ -197,9 +197,6 @@ def _build(name, params_dict, decoder):
             return freewheel_tracker(decoder, **params_dict)
         return PlanTracker(decoder, **params_dict)
     if name == "replan":
-        if not decoder.params.powertrain.freewheel:
-            raise ValueError("baseline = 'replan': a freewheel car's driver (it re-solves the "
-                             "freewheel DP); the paper's car has plan_tracker")
         from .replan import ReplanDriver
 
         return ReplanDriver(decoder, **params_dict)

@@ -3,7 +3,8 @@
 
 Per episode (a condition seed: car, wind and gusts; ``mvm_lab.optimal.episode``):
 
-* J*_c  the per-episode optimum's energy [Wh] (the car and the steady wind known in advance);
+* J*_c  the per-episode optimum's energy [Wh] (the car and the steady wind known in advance;
+  ``--reference gusts``: the gusts too, so a lucky or unlucky day is not counted as a gap);
 * J     the policy's battery energy at the line [Wh], if it finished (else a DNF);
 * G_c = |J*_c - J| / |J*_c|                       energy overspent (``gap_c``);
 * NS_c = (J_ac - J) / (J_ac - J*_c)               0: the adaptive cruise, 1: the optimum
@@ -48,6 +49,9 @@ CIRCUIT_BASELINES = ("constant", "adaptive_cruise", "launch_cruise", "pulse_glid
 OPEN_LOOP = "open_loop"                  # the nominal optimum's schedule, open loop
 PLAN = "plan_tracker"                    # the nominal optimum's speed profile, closed loop
 DEFAULT_RIVALS = CIRCUIT_BASELINES + (OPEN_LOOP, PLAN)
+#: the per-episode optimum judged against: what it knows in advance
+REFERENCES = {"steady": "(knows the car and the steady wind)",
+              "gusts": "(knows the car, the steady wind and the gusts)"}
 
 
 # --- metrics -----------------------------------------------------------------------------------
@@ -143,14 +147,22 @@ def resolve(spec, fmt, params=None, config=None, tune_missing=False,
 # --- the harness -------------------------------------------------------------------------------
 def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS, params=None,
              freewheel=False, config=None, solve_missing=False, tune_missing=False,
-             min_headroom=MIN_HEADROOM, n_boot=2000, optimum_kw=None, log=print) -> dict:
+             min_headroom=MIN_HEADROOM, n_boot=2000, optimum_kw=None, reference="steady",
+             log=print) -> dict:
     """Every policy (and the rivals) on the held-out seeds: per-episode rows and per-policy
     summaries (module docstring). params: the nominal car; the episodes randomise it.
-    optimum_kw: passed to ``episode_optimum`` (settings, replay: tests use coarse grids)."""
+    optimum_kw: passed to ``episode_optimum`` (settings, replay: tests use coarse grids).
+    reference: the per-episode optimum judged against, or a list of them (the first gives
+    ``rows`` and ``episodes``; each one ``judged[name]``): "steady" knows the car and the
+    steady wind (the issue's J*_c), "gusts" the gusts too (``REFERENCES``)."""
     from mvm_env import CarParams
 
     from .rollout import rollout
 
+    refs = (reference,) if isinstance(reference, str) else tuple(reference)
+    for r in refs:
+        if r not in REFERENCES:
+            raise ValueError(f"reference = {r!r}: must be one of {', '.join(REFERENCES)}")
     if freewheel:
         params = (params or CarParams()).replace(freewheel=True)
     seeds = list(seeds if seeds is not None else range(HELD_OUT_START, HELD_OUT_START + 20))
@@ -158,9 +170,8 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
     cfg = {**base, "randomize": True, **({"car": params} if params is not None else {})}
     t0 = time.perf_counter()
     okw = dict(optimum_kw or {})
-    opts = [episode_optimum(fmt, s, config, params=params, solve=solve_missing, log=log, **okw)
-            for s in seeds]
-    J_star = np.array([o["J_star_Wh"] for o in opts])
+    opts = {r: [episode_optimum(fmt, s, config, params=params, solve=solve_missing, log=log,
+                                gusts=r == "gusts", **okw) for s in seeds] for r in refs}
     names, pols, notes = [], [], {}
     want = list(policies) + [r for r in rivals if r not in policies]
     if "adaptive_cruise" not in want:
@@ -187,28 +198,16 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
     if "adaptive_cruise" not in results:
         raise ValueError(f"{fmt}: no adaptive_cruise baseline ({notes.get('adaptive_cruise')})"
                          "; NS_c needs it")
-    J_ac = results["adaptive_cruise"]["J"]
-    h = headroom(J_ac, J_star)
-    rows, episodes = [], []
-    for name in names:
-        res = results[name]
-        G = gap_c(res["J"], J_star)
-        NS = ns_c(res["J"], J_ac, J_star, min_headroom)
-        res["G"], res["NS"] = G, NS
-        g, n = summarize(G, n_boot), summarize(NS, n_boot)
-        over = summarize((res["J"] - J_star) / J_star, n_boot)
-        fin = res["finished"]
-        rows.append({"policy": name, "episodes": len(seeds),
-                     "finish_rate": float(fin.mean()), "G_c": g, "NS_c": n, "overspend": over,
-                     "signed_gap_mean": float(np.nanmean((res["J"] - J_star) / J_star))
-                     if fin.any() else math.nan,
-                     "energy_Wh_mean": float(np.nanmean(res["J"])) if fin.any() else math.nan,
-                     "dnf_reasons": sorted({str(x) for x, f in zip(res["race"]["dnf_reason"],
-                                                                   fin) if not f})})
+    judged = {r: _judge(results, np.array([o["J_star_Wh"] for o in opts[r]]), min_headroom,
+                        n_boot, len(seeds)) for r in refs}
+    main, J_star = judged[refs[0]], np.array([o["J_star_Wh"] for o in opts[refs[0]]])
+    episodes = []
     for j, s in enumerate(seeds):
-        ep = {"seed": s, "J_star_Wh": float(J_star[j]), "headroom_ac": float(h[j]),
-              "known": opts[j]["known"], "status": opts[j]["status"]}
-        rp = opts[j].get("replay") or {}
+        o = opts[refs[0]][j]
+        ep = {"seed": s, "J_star_Wh": float(J_star[j]), "headroom_ac": main["h"][j],
+              "known": o["known"], "status": o["status"],
+              "J_star_Wh_by_reference": {r: float(opts[r][j]["J_star_Wh"]) for r in refs}}
+        rp = o.get("replay") or {}
         if "steady" in rp:
             ep["replay_steady_Wh"] = rp["steady"]["energy_Wh"] if rp["steady"]["finished"] \
                 else math.nan
@@ -218,16 +217,39 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
         for name in names:
             res = results[name]
             ep[name] = {"J_Wh": float(res["J"][j]), "finished": bool(res["finished"][j]),
-                        "dnf_reason": res["race"]["dnf_reason"][j], "G_c": float(res["G"][j]),
-                        "NS_c": float(res["NS"][j])}
+                        "dnf_reason": res["race"]["dnf_reason"][j],
+                        "G_c": float(main["G"][name][j]), "NS_c": float(main["NS"][name][j])}
         episodes.append(ep)
-    out = {"format": fmt, "freewheel": bool(freewheel), "seeds": seeds,
-           "min_headroom": min_headroom, "J_star": summarize(J_star, n_boot),
-           "J_star_range": [float(np.min(J_star)), float(np.max(J_star))],
-           "headroom_ac": summarize(h, n_boot), "ns_eligible": int(np.sum(h >= min_headroom)),
-           "rows": rows, "episodes": episodes, "notes": notes,
-           "seconds": time.perf_counter() - t0}
+    for v in judged.values():
+        v.pop("G"), v.pop("NS"), v.pop("h")
+    out = {"format": fmt, "freewheel": bool(freewheel), "reference": refs[0], "seeds": seeds,
+           "min_headroom": min_headroom, **judged[refs[0]], "judged": judged,
+           "episodes": episodes, "notes": notes, "seconds": time.perf_counter() - t0}
     return out
+
+
+def _judge(results: dict, J_star, min_headroom, n_boot, n_episodes) -> dict:
+    """Per-policy G_c, NS_c and overspend against one J*_c per episode."""
+    J_ac = results["adaptive_cruise"]["J"]
+    h = headroom(J_ac, J_star)
+    rows, G_all, NS_all = [], {}, {}
+    for name, res in results.items():
+        G = G_all[name] = gap_c(res["J"], J_star)
+        NS = NS_all[name] = ns_c(res["J"], J_ac, J_star, min_headroom)
+        fin = res["finished"]
+        rows.append({"policy": name, "episodes": n_episodes,
+                     "finish_rate": float(fin.mean()), "G_c": summarize(G, n_boot),
+                     "NS_c": summarize(NS, n_boot),
+                     "overspend": summarize((res["J"] - J_star) / J_star, n_boot),
+                     "signed_gap_mean": float(np.nanmean((res["J"] - J_star) / J_star))
+                     if fin.any() else math.nan,
+                     "energy_Wh_mean": float(np.nanmean(res["J"])) if fin.any() else math.nan,
+                     "dnf_reasons": sorted({str(x) for x, f in zip(res["race"]["dnf_reason"],
+                                                                   fin) if not f})})
+    return {"rows": rows, "J_star": summarize(J_star, n_boot),
+            "J_star_range": [float(np.min(J_star)), float(np.max(J_star))],
+            "headroom_ac": summarize(h, n_boot), "ns_eligible": int(np.sum(h >= min_headroom)),
+            "G": G_all, "NS": NS_all, "h": [float(x) for x in h]}
 
 
 def _ci(s, key, scale=100.0, fmt="{:.2f}"):
@@ -238,19 +260,25 @@ def _ci(s, key, scale=100.0, fmt="{:.2f}"):
 
 
 def table(result: dict) -> str:
-    """The per-policy markdown table."""
-    js = result["J_star"]
+    """The per-policy markdown table, one per reference judged against."""
+    refs = list(result.get("judged") or {result.get("reference", "steady"): result})
+    return "\n\n".join(_table(result, r, result.get("judged", {}).get(r, result))
+                       for r in refs)
+
+
+def _table(result: dict, ref: str, judged: dict) -> str:
+    js = judged["J_star"]
     lines = [f"{result['format']}{' (freewheel car)' if result['freewheel'] else ''}: "
              f"{len(result['seeds'])} held-out episodes (seeds {result['seeds'][0]}.."
-             f"{result['seeds'][-1]}); J*_c mean {js['mean']:.3f} Wh (range "
-             f"{result['J_star_range'][0]:.3f}-{result['J_star_range'][1]:.3f}); NS_c on "
-             f"{result['ns_eligible']} episodes with headroom >= "
+             f"{result['seeds'][-1]}); J*_c {REFERENCES[ref]} mean {js['mean']:.3f} Wh (range "
+             f"{judged['J_star_range'][0]:.3f}-{judged['J_star_range'][1]:.3f}); NS_c on "
+             f"{judged['ns_eligible']} episodes with headroom >= "
              f"{100 * result['min_headroom']:.0f} %", "",
              "| policy | finish | mean G_c % [95 % CI] | IQM G_c % [95 % CI] | "
              "mean (J - J*_c) / J*_c % [95 % CI] | n | mean NS_c [95 % CI] | "
              "IQM NS_c [95 % CI] | n | energy Wh |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in result["rows"]:
+    for r in judged["rows"]:
         g, n, o = r["G_c"], r["NS_c"], r["overspend"]
         e = r["energy_Wh_mean"]
         lines.append(f"| {r['policy']} | {100 * r['finish_rate']:.0f} % | {_ci(g, 'mean')} | "
@@ -291,6 +319,11 @@ def main(argv=None):
     ap.add_argument("--no-replay", action="store_true",
                     help="use the per-episode optima cached without their replay (episode "
                          "--no-replay: the 11-lap replay takes minutes a seed)")
+    ap.add_argument("--reference", default="steady",
+                    help="the per-episode optimum judged against, or several (comma-"
+                         "separated, the first in eval.json's rows): 'steady' knows the steady "
+                         "wind (the issue's J*_c), 'gusts' the gusts too (docs/"
+                         "circuit_metrics.md section 2)")
     ap.add_argument("--out", default="runs/circuit_eval", help="folder for eval.json, table.md")
     a = ap.parse_args(argv)
     seeds = parse_seeds(a.seeds) if a.seeds else list(range(HELD_OUT_START,
@@ -298,7 +331,8 @@ def main(argv=None):
     rivals = tuple(r for r in a.rivals.split(",") if r)
     res = evaluate(a.format, seeds, a.policy, rivals=rivals, freewheel=a.freewheel,
                    solve_missing=a.solve_missing, tune_missing=a.tune_missing,
-                   optimum_kw={"replay": False} if a.no_replay else None)
+                   optimum_kw={"replay": False} if a.no_replay else None,
+                   reference=tuple(r for r in a.reference.split(",") if r))
     write_result(res, a.out)
     return 0
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .circuit_eval import DEFAULT_RIVALS, evaluate, summarize, write_result
+from .circuit_eval import DEFAULT_RIVALS, evaluate, gap_c, ns_c, summarize, write_result
 from .optimal.episode import HELD_OUT_START, parse_seeds
 
 
@@ -71,21 +71,22 @@ def train_seeds(fmt, seeds, *, algo="ars", out="runs/circuit_rl", car=None, time
     return {s: done[s] for s in seeds}
 
 
-def pooled_row(result: dict, names, label) -> dict:
-    """One row over several runs' episodes (seeds x held-out episodes)."""
-    G, NS, over, fin = [], [], [], []
-    Js = np.array([e["J_star_Wh"] for e in result["episodes"]])
-    for name in names:
-        J = np.array([e[name]["J_Wh"] for e in result["episodes"]])
-        G += [e[name]["G_c"] for e in result["episodes"]]
-        NS += [e[name]["NS_c"] for e in result["episodes"]]
-        over += list((J - Js) / Js)
-        fin += [e[name]["finished"] for e in result["episodes"]]
-    J_all = np.array(over)
+def pooled_row(result: dict, names, label, reference=None) -> dict:
+    """One row over several runs' episodes (seeds x held-out episodes), judged against the
+    result's primary reference or ``reference`` (one of those it was judged against)."""
+    ref = reference or result.get("reference", "steady")
+    eps = result["episodes"]
+    Js = np.array([e.get("J_star_Wh_by_reference", {}).get(ref, e["J_star_Wh"]) for e in eps])
+    J_ac = np.array([e["adaptive_cruise"]["J_Wh"] for e in eps])
+    J = np.concatenate([[e[name]["J_Wh"] for e in eps] for name in names])
+    Js_all, Jac_all = np.tile(Js, len(names)), np.tile(J_ac, len(names))
+    over = (J - Js_all) / Js_all
+    fin = [e[name]["finished"] for name in names for e in eps]
     return {"policy": label, "episodes": len(fin), "finish_rate": float(np.mean(fin)),
-            "G_c": summarize(G), "NS_c": summarize(NS), "overspend": summarize(J_all),
-            "signed_gap_mean": float(np.nanmean(J_all)), "energy_Wh_mean": float("nan"),
-            "runs": [str(n) for n in names]}
+            "G_c": summarize(gap_c(J, Js_all)),
+            "NS_c": summarize(ns_c(J, Jac_all, Js_all, result["min_headroom"])),
+            "overspend": summarize(over), "signed_gap_mean": float(np.nanmean(over)),
+            "energy_Wh_mean": float("nan"), "runs": [str(n) for n in names]}
 
 
 def main(argv=None):
@@ -104,6 +105,8 @@ def main(argv=None):
     ap.add_argument("--eval-only", action="store_true", help="no training: judge the runs")
     ap.add_argument("--solve-missing", action="store_true",
                     help="solve per-episode optima missing from the cache")
+    ap.add_argument("--reference", default="steady",
+                    help="judged against: steady, gusts or both (as mvm_lab.circuit_eval)")
     a = ap.parse_args(argv)
     from .sb3_factory import resolve_env_id
 
@@ -121,9 +124,12 @@ def main(argv=None):
     seeds = (parse_seeds(a.eval_seeds) if a.eval_seeds else
              list(range(HELD_OUT_START, HELD_OUT_START + 20)))
     res = evaluate(a.format, seeds, [str(r) for r in runs.values()], rivals=DEFAULT_RIVALS,
-                   params=params, solve_missing=a.solve_missing)
+                   params=params, solve_missing=a.solve_missing,
+                   reference=tuple(r for r in a.reference.split(",") if r))
     names = [Path(r).name for r in runs.values()]
-    res["rows"].insert(0, pooled_row(res, names, f"{a.algo.upper()} ({len(runs)} seeds)"))
+    for ref, judged in res["judged"].items():
+        judged["rows"].insert(0, pooled_row(res, names, f"{a.algo.upper()} ({len(runs)} seeds)",
+                                            ref))
     write_result(res, Path(a.out) / "eval" / a.format)
     return 0
 

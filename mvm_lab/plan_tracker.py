@@ -117,7 +117,9 @@ class PlanTracker(CircuitPolicy):
         self.v_plan = np.asarray(plan["v"], float)
         T_lim = float(decoder.task.time_limit)
         t = np.asarray(plan["t"], float)
-        self.t_plan = t * (T_lim - margin) / t[-1]
+        # the plan's clock stretched to finish margin s early (a re-planned rest of the race,
+        # from t[0] > 0: only what is left of it)
+        self.t_plan = t[0] + (t - t[0]) * (T_lim - margin - t[0]) / (t[-1] - t[0])
         self.V_plan = np.asarray(plan["V"], float)
         self.kp, self.ki, self.k_t, self.k_ff = kp, ki, k_t, k_ff
         self.margin, self.f_floor, self.t_res = margin, f_floor, t_res

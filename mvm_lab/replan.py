@@ -1,5 +1,7 @@
-"""Identify the day, then re-plan: a freewheel car's driver that learns its car and the wind
-from its own glides and re-solves the DP for them (docs/circuit_metrics.md section 6).
+"""Identify the day, then re-plan: a driver that learns its car and the wind from its own
+glides (a freewheel car) or from the current it drives with (the paper's car: the torque of
+the measured current, ``qs.drive_accel``) and re-solves the DP for them
+(docs/circuit_metrics.md section 6). The freewheel car's case:
 
 The nominal DP schedule, followed on another day's car and wind, is 6 % above that day's
 optimum on the freewheel car; followed on the day's own optimum it is 0.5 %. A glide is a
@@ -46,6 +48,7 @@ import numpy as np
 from .policy import BasePolicy, ObsDecoder
 
 REPLAN_AT = (150.0, 250.0, 400.0, 600.0, 800.0, 1000.0)   # [m] one lap
+REPLAN_AT_PAPER = (150.0, 400.0, 800.0)   # [m] the paper car's (each re-plan ~3x as long)
 REPLAN_FIRST_RACE = 400.0  # [m] a race of laps, then at the ends of laps 1 and 2
 MIN_SAMPLES = 60       # glide periods needed to fit (else it keeps the schedule)
 BOUNDS = {"m_driver": (50.0, 100.0), "roll_scale": (0.6, 1.5)}
@@ -53,6 +56,15 @@ W_MAX = 8.0            # [m/s] bound of each wind component
 #: a glide's acceleration error [m/s^2] (the fits' rms) and how long the gusts keep it [s]:
 #: samples within T_CORR are one measurement, not many
 SIGMA_A, T_CORR = 0.015, 5.0
+#: a sample's kind: a freewheel car's decoupled glide, the paper car's coupled coast (rotor
+#: and chain drag), or a drive at the torque of the measured current
+GLIDE, COAST, DRIVE = 0, 1, 2
+I_MIN = 2.0            # [A] a drive sample's current at both ends of its period
+SAMPLE_KEYS = ("s", "v", "a", "grade", "kappa", "kind", "M_em", "omega")
+REPLAN_MARGIN = 0.7    # [s] the paper car's re-planned tracker finishes this early
+#: the re-plan's DP grid (dv [m/s], ds [m]): the freewheel car's, the paper car's
+#: (the paper car cruises: its plan needs the finer speed grid, and 4 m steps do as well as 2)
+DP_GRID, DP_GRID_PAPER = (0.05, 1.0), (0.025, 4.0)
 
 
 def prior_sd():
@@ -69,19 +81,23 @@ def prior_sd():
 
 
 def fit_day(samples: dict, params, track, fit_mass=True, dt=None) -> dict:
-    """The most probable (m_driver, roll_scale, U, W) given glide samples {s, v, a, grade,
-    kappa} and the prior (``prior_sd``, centred on the nominal car and no wind): least squares
-    on the reduced model's glide, each sample weighted 1 / (SIGMA_A sqrt(T_CORR / dt)) (dt:
-    the sampling period; None: independent samples). fit_mass False: m_driver stays the
-    nominal car's."""
+    """The most probable (m_driver, roll_scale, U, W) given samples {s, v, a, grade, kappa}
+    (and for the paper's car: kind, M_em, omega) and the prior (``prior_sd``, centred on the
+    nominal car and no wind): least squares on the reduced model's acceleration (a glide, a
+    coupled coast, or a drive at the measured current's torque: ``GLIDE``, ``COAST``,
+    ``DRIVE``), each sample weighted 1 / (SIGMA_A sqrt(T_CORR / dt)) (dt: the sampling
+    period; None: independent samples). fit_mass False: m_driver stays the nominal car's."""
     from scipy.optimize import least_squares
 
     from mvm_env.conditions import Wind, wind_components
 
-    from .optimal.qs import QSCar, coast_accel
+    from .optimal.qs import QSCar, coast_accel, drive_accel
 
     s, v, a = (np.asarray(samples[k], float) for k in ("s", "v", "a"))
     grade, kappa = np.asarray(samples["grade"], float), np.asarray(samples["kappa"], float)
+    kind = np.asarray(samples.get("kind", np.full(len(v), GLIDE)), int)
+    M_em = np.asarray(samples.get("M_em", np.zeros(len(v))), float)
+    om = np.asarray(samples.get("omega", np.zeros(len(v))), float)
     sg = np.arange(track.n) * track.ds
     h = np.interp(s % track.length if track.closed else s, sg, np.asarray(track.heading))
     # the head wind is linear in the wind vector: U x (a unit wind from 0 deg) + W x (from 90)
@@ -95,8 +111,10 @@ def fit_day(samples: dict, params, track, fit_mass=True, dt=None) -> dict:
         car = QSCar.from_params(params.replace(m_driver=float(m), roll_scale=float(roll)))
         c, (Mx, My), (rx, ry) = car.c, car.M_res, car.mu_roll
         w = U * e0 + W * e90
-        return np.array([coast_accel(v[i], grade[i], kappa[i], w[i], False, c, Mx, My, rx, ry)
-                         for i in range(len(v))])
+        return np.array([drive_accel(v[i], M_em[i], om[i], grade[i], kappa[i], w[i], c, Mx, My,
+                                     rx, ry) if kind[i] == DRIVE else
+                         coast_accel(v[i], grade[i], kappa[i], w[i], kind[i] == COAST, c, Mx,
+                                     My, rx, ry) for i in range(len(v))])
 
     x0 = [float(params.tyre.roll_scale), 0.0, 0.0]
     lo = [BOUNDS["roll_scale"][0], -W_MAX, -W_MAX]
@@ -122,26 +140,39 @@ def fit_day(samples: dict, params, track, fit_mass=True, dt=None) -> dict:
 class ReplanDriver(BasePolicy):
     """The nominal schedule, re-planned at each of ``replan_at`` (module docstring)."""
 
-    def __init__(self, decoder: ObsDecoder, replan_at=None, fit_mass=True, name="replan",
+    def __init__(self, decoder: ObsDecoder, replan_at=None, fit_mass=None, name="replan",
                  log=None):
         from .optimal.env_race import race_from_env
         from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
 
         if decoder.course is None:
             raise ValueError(f"ReplanDriver: {decoder.format!r} is not a circuit format")
-        self.dec, self.name, self.log, self.fit_mass = decoder, name, log, fit_mass
+        self.freewheel = bool(decoder.params.powertrain.freewheel)
+        # the paper car's drive samples cannot tell the mass from the drag: keep the nominal
+        self.fit_mass = self.freewheel if fit_mass is None else bool(fit_mass)
+        self.dec, self.name, self.log = decoder, name, log
         race = race_from_env(decoder.config)
         if replan_at is None:       # a race of laps: its first lap is a small part of it
             L = race.lap_length
-            at = REPLAN_AT if race.laps == 1 else (REPLAN_FIRST_RACE, L, 2 * L)
+            one = REPLAN_AT if self.freewheel else REPLAN_AT_PAPER
+            at = one if race.laps == 1 else (REPLAN_FIRST_RACE, L, 2 * L)
             replan_at = [x for x in at if x < race.distance]    # a short track: fewer
         self.replan_at = np.sort(np.asarray(replan_at, float))
         if not (np.all(np.isfinite(self.replan_at)) and np.all(self.replan_at > 0.0)
                 and np.all(self.replan_at < race.distance)):
             raise ValueError(f"ReplanDriver: replan_at = {replan_at!r}: distances in "
                              f"(0, {race.distance:.1f}) m")
-        self.nominal = ScheduleDriver(reference(decoder.format, decoder.params,
-                                                config=decoder.config), decoder, **WINDY_DRIVER)
+        if self.freewheel:
+            self.nominal = ScheduleDriver(reference(decoder.format, decoder.params,
+                                                    config=decoder.config), decoder,
+                                          **WINDY_DRIVER)
+        else:                       # the paper's car: the plan tracker, one per row (it has state)
+            from .plan_tracker import plan_for
+
+            self.nominal_plan = plan_for(decoder.config, decoder.params)
+        from .optimal.qs import QSCar
+
+        self._L_sr = QSCar.from_params(decoder.params).L_sr      # the motor is the team's own
         self.reset()
 
     def reset(self):
@@ -149,8 +180,18 @@ class ReplanDriver(BasePolicy):
         self.fits = {}                  # row -> its first episode's fits, in order
 
     def _fresh(self):
-        return {"driver": self.nominal, "prev": None, "next": 0, "fits": [],
-                "samples": {k: [] for k in ("s", "v", "a", "grade", "kappa")}}
+        if self.freewheel:
+            driver = self.nominal
+        else:
+            from .plan_tracker import PlanTracker
+
+            driver = PlanTracker(self.dec, plan=self.nominal_plan)
+        return {"driver": driver, "prev": None, "next": 0, "fits": [],
+                "samples": {k: [] for k in SAMPLE_KEYS}}
+
+    def M_em(self, I):
+        """The series motor's torque L_sr(I) I^2 [N*m] at a measured current I [A]."""
+        return float(np.interp(I, *self._L_sr)) * I * I
 
     def act(self, obs):
         d = self.dec(obs)
@@ -169,22 +210,41 @@ class ReplanDriver(BasePolicy):
                 self._replan(row, d, j)
             out[j] = row["driver"].act(obs[j:j + 1])[0]
             row["prev"] = (d["x"][j], d["v"][j], out[j].copy(), d["grade_0m"][j],
-                           d["kappa_0m"][j], d["s_lap"][j])
+                           d["kappa_0m"][j], d["s_lap"][j], d["I"][j], d["omega_motor"][j])
         return out
+
+    def _kind(self, a_prev, I0, I1, coupled):
+        """The period's sample kind (GLIDE, COAST, DRIVE) or None: no brake, and a freewheel
+        car's decoupled glide; the paper car's coast at no current or drive at some."""
+        if a_prev[1] > 0.0:
+            return None
+        off = a_prev[0] <= -1.0 + 1e-6
+        if self.freewheel:
+            return GLIDE if off and coupled < 0.5 else None
+        if off and max(I0, I1) < 0.5:
+            return COAST
+        if not off and min(I0, I1) > I_MIN:
+            return DRIVE
+        return None
 
     def _record(self, row, d, j):
         p = row["prev"]
         if p is None:
             return
-        x0, v0, a_prev, g0, k0, s0 = p
-        glide = (a_prev[0] <= -1.0 + 1e-6) and (a_prev[1] <= 0.0) and d["coupled"][j] < 0.5
-        if glide and v0 > 2.0 and d["v"][j] > 2.0 and max(abs(k0), abs(d["kappa_0m"][j])) < 0.02:
-            sm = row["samples"]
-            sm["s"].append(s0 + 0.5 * (d["x"][j] - x0))
-            sm["v"].append(0.5 * (v0 + d["v"][j]))
-            sm["a"].append((d["v"][j] - v0) / self.dec.control_dt)
-            sm["grade"].append(0.5 * (g0 + d["grade_0m"][j]))
-            sm["kappa"].append(0.5 * (k0 + d["kappa_0m"][j]))
+        x0, v0, a_prev, g0, k0, s0, I0, om0 = p
+        kind = self._kind(a_prev, I0, d["I"][j], d["coupled"][j])
+        if kind is None or min(v0, d["v"][j]) <= 2.0 or \
+                max(abs(k0), abs(d["kappa_0m"][j])) >= 0.02:
+            return
+        sm = row["samples"]
+        sm["s"].append(s0 + 0.5 * (d["x"][j] - x0))
+        sm["v"].append(0.5 * (v0 + d["v"][j]))
+        sm["a"].append((d["v"][j] - v0) / self.dec.control_dt)
+        sm["grade"].append(0.5 * (g0 + d["grade_0m"][j]))
+        sm["kappa"].append(0.5 * (k0 + d["kappa_0m"][j]))
+        sm["kind"].append(kind)
+        sm["M_em"].append(0.5 * (self.M_em(I0) + self.M_em(d["I"][j])))
+        sm["omega"].append(0.5 * (om0 + d["omega_motor"][j]))
 
     def day(self, row, j):
         """The fitted day {m_driver, roll_scale, wind_speed, wind_from_deg, ...}, or None
@@ -195,12 +255,31 @@ class ReplanDriver(BasePolicy):
         return fit_day(sm, self.dec.params, self.dec.course.track, fit_mass=self.fit_mass,
                        dt=self.dec.control_dt)
 
+    def _tracker(self, res, old):
+        """The paper car's plan tracker on the re-planned rest of the race (the DP's speed,
+        clock and drive voltage), carrying on the old tracker's state (its PI integral, the
+        stop's offset)."""
+        from .plan_tracker import PlanTracker
+
+        V = np.where(np.asarray(res.I) > 1e-3, res.V, 0.0)
+        # the rest of the plan uses all the time left: keep time in hand (the nominal
+        # tracker's), but never more than half of what is left
+        T_left = float(self.dec.task.time_limit) - float(res.t[0])
+        new = PlanTracker(self.dec, plan={"x": res.x, "v": res.v, "t": res.t, "V": V},
+                          margin=min(REPLAN_MARGIN, 0.5 * T_left))
+        if old._state is not None:
+            new._state = {k: v.copy() for k, v in old._state.items()}
+            # the PI integral learnt the old plan's offset from the day; the new plan's
+            # feed-forward is the fitted day's, so it starts again from zero
+            new._state["i"][:] = 0.0
+        return new
+
     def _replan(self, row, d, j):
         """Re-solve the rest of the race from the car's state for the day fitted so far."""
         from .optimal.env_race import race_from_env
         from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, qs_car
         from .optimal.circuit_spec import CircuitSpecError
-        from .optimal.qs import DP
+        from .optimal.qs import DP, QSCar
 
         day = self.day(row, j)
         # the rollout steps a finished row on into its next episode: keep the first's fits
@@ -214,14 +293,18 @@ class ReplanDriver(BasePolicy):
         car = p.replace(m_driver=day["m_driver"], roll_scale=day["roll_scale"])
         race = race_from_env(self.dec.config, wind_speed=day["wind_speed"],
                              wind_from_deg=day["wind_from_deg"])
+        dv, ds = DP_GRID if self.freewheel else DP_GRID_PAPER
         try:
-            res = DP(race, qs_car(car), dv=0.05, ds=1.0).solve_from(
-                float(d["x"][j]), float(d["v"][j]), float(d["t"][j]),
-                bool(d["coupled"][j] > 0.5))
+            res = DP(race, qs_car(car) if self.freewheel else QSCar.from_params(car), dv=dv,
+                     ds=ds).solve_from(float(d["x"][j]), float(d["v"][j]), float(d["t"][j]),
+                                       bool(d["coupled"][j] > 0.5))
         except CircuitSpecError as e:     # too late for any schedule: the pace floor's job
             row["fits"].append(dict(day, x=float(d["x"][j]), kept="schedule", error=str(e)))
             return
-        row["driver"] = ScheduleDriver(res, self.dec, **WINDY_DRIVER)
+        if self.freewheel:
+            row["driver"] = ScheduleDriver(res, self.dec, **WINDY_DRIVER)
+        else:
+            row["driver"] = self._tracker(res, row["driver"])
         row["fits"].append(dict(day, x=float(d["x"][j]), J_rest_Wh=res.Wh))
         if self.log:
             self.log(f"[replan] row {j} at {d['x'][j]:.0f} m: {day} -> rest {res.Wh:.3f} Wh")

@@ -22,15 +22,24 @@ def test_the_base_override_changes_only_the_residual_base():
 def test_the_pooled_row_takes_every_run_and_episode():
     eps = []
     for j, (a, b) in enumerate([(40.4, 41.0), (36.36, np.nan), (38.0, 38.38)]):
-        eps.append({"J_star_Wh": [40.0, 36.0, 38.0][j],
-                    "r0": {"J_Wh": a, "finished": True, "G_c": abs(a / [40, 36, 38][j] - 1),
-                           "NS_c": 0.5},
-                    "r1": {"J_Wh": b, "finished": not math.isnan(b),
-                           "G_c": abs(b / [40, 36, 38][j] - 1), "NS_c": np.nan}})
-    row = pooled_row({"episodes": eps}, ["r0", "r1"], "ARS (2 seeds)")
+        Js = [40.0, 36.0, 38.0][j]
+        eps.append({"J_star_Wh": Js, "J_star_Wh_by_reference": {"steady": Js, "gusts": Js + 1},
+                    "adaptive_cruise": {"J_Wh": 1.05 * Js, "finished": True},
+                    "r0": {"J_Wh": a, "finished": True},
+                    "r1": {"J_Wh": b, "finished": not math.isnan(b)}})
+    res = {"episodes": eps, "min_headroom": 0.02, "reference": "steady"}
+    row = pooled_row(res, ["r0", "r1"], "ARS (2 seeds)")
     assert row["episodes"] == 6 and row["finish_rate"] == pytest.approx(5 / 6)
-    assert row["G_c"]["n"] == 5 and row["NS_c"]["n"] == 3
+    assert row["G_c"]["n"] == 5 and row["NS_c"]["n"] == 5
     assert row["overspend"]["mean"] == pytest.approx(np.mean([0.01, 0.01, 0.0, 0.025, 0.01]))
+    # r0 on the first episode: (42 - 40.4) / (42 - 40)
+    assert row["NS_c"]["mean"] == pytest.approx(np.mean([0.8, 0.8, 1.0, 0.5, 0.8]))
+    g = pooled_row(res, ["r0", "r1"], "ARS (2 seeds)", "gusts")
+    assert g["overspend"]["mean"] == pytest.approx(np.mean(
+        [(40.4 - 41) / 41, (36.36 - 37) / 37, (38 - 39) / 39, (41 - 41) / 41,
+         (38.38 - 39) / 39]))
+    assert g["G_c"]["mean"] == pytest.approx(np.mean(
+        [0.6 / 41, 0.64 / 37, 1 / 39, 0.0, 0.62 / 39]))
 
 
 def test_no_runs_is_a_clear_error(tmp_path):

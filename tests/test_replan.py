@@ -10,9 +10,10 @@ from mvm_env.conditions import Wind, wind_components
 from mvm_env.params import load_car
 from mvm_env.track import get_track
 from mvm_lab.baselines import get_baseline
-from mvm_lab.optimal.qs import QSCar, coast_accel
+from mvm_lab.optimal.qs import C_I12, C_R, QSCar, coast_accel, drive, drive_accel
+from mvm_lab.plan_tracker import PlanTracker
 from mvm_lab.policy import ObsDecoder
-from mvm_lab.replan import ReplanDriver, fit_day
+from mvm_lab.replan import DRIVE, ReplanDriver, fit_day
 from mvm_lab.rollout import rollout
 
 
@@ -86,8 +87,6 @@ def test_bad_settings_are_named():
         ReplanDriver(dec, replan_at=(150.0, 5000.0))
     with pytest.raises(ValueError, match="not a circuit format"):
         ReplanDriver(ObsDecoder({"format": "Sprint", "car": load_car("freewheel")}))
-    with pytest.raises(ValueError, match="freewheel car's driver"):
-        get_baseline("replan", "SilesiaLap")
 
 
 def test_a_car_too_late_for_any_schedule_keeps_the_one_it_has():
@@ -103,3 +102,69 @@ def test_a_car_too_late_for_any_schedule_keeps_the_one_it_has():
     rp._replan(row, d, 0)
     assert row["driver"] is rp.nominal
     assert row["fits"][-1]["kept"] == "schedule" and "finishes" in row["fits"][-1]["error"]
+
+
+def test_drive_accel_inverts_the_quasi_steady_drive():
+    """A second way round: drive(v, a) gives the current, L_sr(I) I^2 its torque, and the
+    acceleration at that torque is a again."""
+    car = QSCar.from_params(CarParams(), slip=False)      # omega_m = i12 v / R exactly
+    c, (Lx, Ly), (Mx, My), (rx, ry) = car.c, car.L_sr, car.M_res, car.mu_roll
+    for v, a, grade, w in [(7.0, 0.0, 0.0, 0.0), (5.0, 0.4, 0.01, 2.0), (9.0, 0.1, -0.01, -3.0)]:
+        P, I, V, st = drive(v, a, grade, 0.0, w, True, c, Lx, Ly, Mx, My, rx, ry, car.I_grid,
+                            car.M_grid)
+        assert st == 0 and I > 1.0
+        M_em = np.interp(I, Lx, Ly) * I * I
+        om = c[C_I12] * v / c[C_R]
+        assert drive_accel(v, M_em, om, grade, 0.0, w, c, Mx, My, rx, ry) == \
+            pytest.approx(a, abs=1e-3)
+
+
+def test_fit_day_recovers_rolling_and_wind_from_drive_samples():
+    """The paper's car never glides: it learns the day from the current it drives with."""
+    track = get_track("silesia_ring_2025")
+    rng = np.random.default_rng(1)
+    n = 600
+    s = rng.uniform(0.0, track.length, n)
+    v = rng.uniform(6.0, 8.0, n)
+    sg = np.arange(track.n) * track.ds
+    grade = np.interp(s, sg, track.grade)
+    truth = QSCar.from_params(CarParams().replace(roll_scale=1.1))
+    hd = np.interp(s, sg, track.heading)
+    w = wind_components(Wind(speed=3.0, from_deg=250.0), hd)[0]
+    c = truth.c
+    om = c[C_I12] * v / c[C_R]
+    M_em = rng.uniform(1.0, 4.0, n)
+    a = np.array([drive_accel(v[i], M_em[i], om[i], grade[i], 0.0, w[i], c, *truth.M_res,
+                              *truth.mu_roll) for i in range(n)])
+    a += rng.normal(0.0, 0.01, n)
+    day = fit_day({"s": s, "v": v, "a": a, "grade": grade, "kappa": np.zeros(n),
+                   "kind": np.full(n, DRIVE), "M_em": M_em, "omega": om}, CarParams(), track,
+                  fit_mass=False)
+    assert day["roll_scale"] == pytest.approx(1.1, abs=0.03)
+    assert day["wind_speed"] == pytest.approx(3.0, abs=0.3)
+    assert abs((day["wind_from_deg"] - 250.0 + 180) % 360 - 180) < 10.0
+
+
+def test_a_replanned_plan_keeps_its_own_clock_from_where_it_starts():
+    dec = ObsDecoder({"format": "SilesiaLap"})
+    T = float(dec.task.time_limit)
+    plan = {"x": [400.0, 800.0, dec.task.distance], "v": [7.0, 7.0, 7.0],
+            "t": [60.0, 120.0, T], "V": [10.0, 10.0]}
+    pt = PlanTracker(dec, plan=plan, margin=0.5)
+    assert pt.t_plan[0] == 60.0 and pt.t_plan[-1] == pytest.approx(T - 0.5)
+
+
+def test_the_paper_car_learns_a_windy_day_from_its_drive():
+    """Held-out seed 1000003 (3.7 m/s from 88 deg) on the paper's car: one re-plan at 800 m
+    on what the current said, and the race still finishes."""
+    dec = ObsDecoder({"format": "SilesiaLap"})
+    rp = ReplanDriver(dec, replan_at=(800.0,))
+    assert not rp.freewheel and not rp.fit_mass
+    r = rollout(rp, {"format": "SilesiaLap", "randomize": True}, seeds=[1000003])["race"]
+    assert r["finished"][0]
+    fit = rp.fits[0][-1]
+    assert "J_rest_Wh" in fit and fit["n"] > 300
+    assert fit["wind_speed"] == pytest.approx(3.67, abs=1.2)
+    assert abs((fit["wind_from_deg"] - 88.0 + 180.0) % 360.0 - 180.0) < 20.0
+    assert fit["m_driver"] == 75.0
+    np.testing.assert_allclose(ReplanDriver(dec).replan_at, [150.0, 400.0, 800.0])

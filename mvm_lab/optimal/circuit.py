@@ -288,10 +288,10 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
     time_margin seconds early: behind it by 1 s raises the reference by k_t); brake where the
     optimum brakes or the car is above the reference by 0.3 m/s with no drive asked.
 
-    head_wind: a function x [m] -> head wind [m/s] written into the car's ``P_V_WIND`` before
-    every control period (as the env's ``apply_wind`` does); ``mvm_env.simulate`` has no
-    position-dependent wind, so then only the schedule is returned (V, M, periods) and the
-    caller runs it in the env (``mvm_lab.optimal.episode``).
+    head_wind: a function (x [m], t [s]) -> head wind [m/s] written into the car's
+    ``P_V_WIND`` before every control period (as the env's ``apply_wind`` does);
+    ``mvm_env.simulate`` has no position-dependent wind, so then only the schedule is returned
+    (V, M, periods) and the caller runs it in the env (``mvm_lab.optimal.episode``).
     """
     from mvm_env.physics import N_STATE, pack, rk4_period
     from mvm_env.physics import layout as PL
@@ -347,7 +347,7 @@ def replay(opt: dict, spec: CircuitRace, params: CarParams | None = None, contro
         Vs.append(Vc)
         Ms.append(Mc)
         if head_wind is not None:
-            p[PL.P_V_WIND] = head_wind(x)
+            p[PL.P_V_WIND] = head_wind(x, t)
         rk4_period(y, Vc, Mc, p, tab, control_dt, 0)
         t += control_dt
         if y[PL.FAULT] != 0.0:

@@ -13,7 +13,9 @@ start, the steady state of a long race). ``stops`` are lap coordinates where the
 to a full stop every lap (v = 0 there; no dwell time). ``end_stop``: the race ends at rest.
 Wind: a steady wind of ``wind_speed`` m/s blowing from bearing ``wind_from_deg`` (clockwise
 from north); its head component at s is w sin(beta + heading(s)), heading counter-clockwise
-from east, so it changes around the lap.
+from east, so it changes around the lap. ``gust_head``: an optional known head wind [m/s] on top
+of it along the driven distance, ((x...), (w...)) with x increasing over [0, distance] (the
+gusts an episode will meet, for the reference that knows them: ``optimal.episode``).
 
     >>> spec = ISSUE_TABLE_SPECS["lap"]; spec.distance
     1319.6
@@ -51,6 +53,7 @@ class CircuitRace:
     wind_speed: float = 0.0            # [m/s]
     wind_from_deg: float = 0.0         # bearing the wind blows from [deg, clockwise from north]
     track: str = "silesia_ring_2025"   # a builtin name or a track file
+    gust_head: tuple = ()              # ((x [m]...), (head wind [m/s]...)) added, or ()
 
     def __post_init__(self):
         def bad(field, value, rule):
@@ -75,10 +78,28 @@ class CircuitRace:
                 "use start='standing' with end_stop=True for a stop-to-stop lap")
         if not (math.isfinite(self.wind_speed) and 0 <= self.wind_speed <= 30):
             bad("wind_speed", self.wind_speed, "must be in [0, 30] m/s")
+        if self.gust_head:
+            self._check_gust_head(bad)
         v_avg = self.distance / self.time_limit
         if v_avg > 15.0:
             bad("time_limit", self.time_limit, f"asks for an average of {v_avg:.1f} m/s; this "
                 "car's top speed is about 15.5 m/s")
+
+    def _check_gust_head(self, bad):
+        try:
+            gx, gw = (np.asarray(a, float) for a in self.gust_head)
+        except (TypeError, ValueError):
+            bad("gust_head", type(self.gust_head).__name__, "must be ((x...), (w...))")
+        if gx.ndim != 1 or gx.shape != gw.shape or gx.size < 2:
+            bad("gust_head", f"{gx.shape} and {gw.shape} samples",
+                "x and w must be 1-d of the same length >= 2")
+        if not (np.all(np.isfinite(gx)) and np.all(np.isfinite(gw))):
+            bad("gust_head", "a non-finite sample", "x and w must be finite")
+        if np.any(np.diff(gx) <= 0) or gx[0] > 0 or gx[-1] < self.distance:
+            bad("gust_head", f"x in [{gx[0]:g}, {gx[-1]:g}]",
+                f"x must increase and cover [0, distance = {self.distance:g}] m")
+        if np.max(np.abs(gw)) > 30:
+            bad("gust_head", f"|w| up to {np.max(np.abs(gw)):g}", "must be within 30 m/s")
 
     @property
     def distance(self) -> float:

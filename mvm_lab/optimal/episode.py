@@ -10,6 +10,9 @@ and the episode's mean wind (speed, direction). What it does not know: the gusts
 intensity, length scale and seed; the env draws them per control step), so its J* is that of
 the steady wind. Gusts add drag on average (c_air E[(v + w + g)^2] > c_air (v + w)^2), so a
 policy in the gusty episode cannot quite reach J*: ``replay`` reports that cost separately.
+With ``gusts=True`` (``--gusts``) it also knows the gusts (``gust_optimum``: the race solved in
+the head wind the gusts give along its own clock, a fixed point), the yardstick with the day's
+luck taken out; its replay drives in those gusts.
 
 The reference (``reference_optimum``, the one function to swap for a better freewheel
 reference later):
@@ -55,8 +58,16 @@ from .qs import DP, WH, QSCar
 #: bump when the model or the transcription changes what a cached result means
 CODE_VERSION = "episode-1"
 #: bump when the replay driver changes (only entries with a replay carry it); replay-2: the
-#: stop brake to the point and the relaunch at the optimum's first step (was +1.6 % a stop)
-REPLAY_VERSION = "replay-2"
+#: stop brake to the point and the relaunch at the optimum's first step (was +1.6 % a stop);
+#: replay-3: the schedule's volts in the episode as a fraction of the episode's battery EMF
+#: (was the nominal's: 1-2 % too much or too little voltage on a drawn V_batt)
+REPLAY_VERSION = "replay-3"
+#: the reference that knows the gusts (``gust_optimum``): version, fixed-point iterations and
+#: tolerance on J*, and the spacing [m] of its gust profile (a control step is ~0.8 m)
+GUST_VERSION = "gusts-1"
+GUST_ITERS = 4
+GUST_TOL = 1e-4
+GUST_STEP = 0.25
 #: the held-out condition seeds (docs/circuit_metrics.md): training resets use seeds
 #: seed .. seed + n_envs - 1 and its eval env seed + 10_000 (mvm_lab.sb3_factory), so the
 #: held-out range starts far above both
@@ -65,6 +76,8 @@ HELD_OUT_START = 1_000_000
 CAR_KNOWN = ("m_driver", "c1", "roll_scale", "V_batt")
 #: everything the optimum knows in advance (the gusts' intensity, length and seed: not)
 KNOWN = CAR_KNOWN + ("wind_speed", "wind_from_deg")
+#: the gusts as info["conditions"] gives them (the reference with gusts knows these too)
+GUST_KEYS = ("wind_intensity", "wind_length_m", "gust_seed")
 #: solver settings per format: NLP step ds [m] and the DP warm start's (dv, ds); freewheel:
 #: the DP's (dv, ds)
 SETTINGS = {
@@ -142,9 +155,10 @@ def _task_key(setup) -> dict:
             "time_limit": float(t.time_limit), "control_dt": float(setup.control_dt)}
 
 
-def cache_key(ep: dict, settings: dict, stop_at=STOP_POINT, replay=True) -> str:
+def cache_key(ep: dict, settings: dict, stop_at=STOP_POINT, replay=True, gusts=False) -> str:
     """The entry's name: format's task, car hash, known conditions, solver settings, the stop
-    point rule (formats with a stop zone), REPLAY_VERSION (or no replay) and CODE_VERSION."""
+    point rule (formats with a stop zone), REPLAY_VERSION (or no replay) and CODE_VERSION; with
+    gusts, also the gusts (intensity, length, seed) and GUST_VERSION."""
     has_stop = ep["setup"].task.course.stop_zone is not None
     if not has_stop:
         stop_at = None
@@ -155,13 +169,18 @@ def cache_key(ep: dict, settings: dict, stop_at=STOP_POINT, replay=True) -> str:
             "stop_at": stop_at, "stop_margin": STOP_MARGIN if has_stop else None,
             "replay": REPLAY_VERSION if replay else False,
             "code": CODE_VERSION}
+    if gusts:                          # absent otherwise: the steady entries keep their names
+        blob["gusts"] = {"version": GUST_VERSION, "iters": GUST_ITERS, "tol": GUST_TOL,
+                         "step": GUST_STEP,
+                         **{k: repr(ep["conditions"][k]) for k in GUST_KEYS}}
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 
 # --- the reference ------------------------------------------------------------------------------
-def reference_optimum(race, params: CarParams, settings: dict, log=print) -> dict:
+def reference_optimum(race, params: CarParams, settings: dict, log=print, warm=None) -> dict:
     """J* of a race for a car: the NLP (paper's car) or the DP (freewheel car); see the module
-    docstring. Returns {method, J [J], Wh, T, status, seconds, x, v, t, ...} (arrays: numpy)."""
+    docstring. Returns {method, J [J], Wh, T, status, seconds, x, v, t, ...} (arrays: numpy).
+    warm: a previous NLP result to start from instead of the DP (paper's car)."""
     t0 = time.perf_counter()
     if params.powertrain.freewheel:
         dv, ds = settings["fw_grid"]
@@ -174,36 +193,96 @@ def reference_optimum(race, params: CarParams, settings: dict, log=print) -> dic
 
     car = QSCar.from_params(params)
     r = solve_circuit(race, car, settings["ds"], dp_grid=tuple(settings["dp_grid"]),
-                      tol=settings["tol"], log=log)
+                      tol=settings["tol"], log=log, warm=warm)
     r["seconds_ipopt"] = r["seconds"]
     r["method"] = f"circuit NLP (ds={settings['ds']}, DP warm start {tuple(settings['dp_grid'])})"
     r["seconds"] = time.perf_counter() - t0           # everything: DP, build, IPOPT
     return r
 
 
-def head_wind_fn(track, speed, from_deg):
-    """x [m] -> the steady head wind [m/s] exactly as ``mvm_env.tasks.apply_wind`` (the track's
-    heading interpolated linearly on its grid, head = -w.d)."""
+def head_wind_fn(track, speed, from_deg, gusts=None):
+    """(x [m], t [s]) -> the head wind [m/s] exactly as ``mvm_env.tasks.apply_wind`` (the
+    track's heading interpolated linearly on its grid, head = -w.d): the steady wind, plus with
+    gusts = (Wind, (n, 2) gust series, control dt) the gust of the control step at t."""
     from mvm_env.conditions import Wind, wind_components
 
-    w = Wind(speed=speed, from_deg=from_deg)
+    w = Wind(speed=speed, from_deg=from_deg) if gusts is None else gusts[0]
     s_grid = np.arange(track.n) * track.ds
     hd = np.asarray(track.heading, float)
     L = track.length
 
-    def f(x):
+    def f(x, t=0.0):
         s = x % L if track.closed else min(max(x, 0.0), L)
-        return float(wind_components(w, float(np.interp(s, s_grid, hd)))[0])
+        h = float(np.interp(s, s_grid, hd))
+        if gusts is None:
+            return float(wind_components(w, h)[0])
+        g, dt = gusts[1], gusts[2]
+        k = min(max(int(t / dt + 1e-9), 0), len(g) - 1)
+        return float(wind_components(w, h, g[k, 0], g[k, 1])[0])
     return f
 
 
-def run_schedule(V, M, config: dict, seeds) -> dict:
+def episode_wind(ep: dict):
+    """The episode's whole wind (mean and gust parameters) as ``mvm_env.conditions.Wind``."""
+    from mvm_env.conditions import Wind
+
+    c, k = ep["conditions"], ep["known"]
+    return Wind(speed=k["wind_speed"], from_deg=k["wind_from_deg"],
+                intensity=float(c["wind_intensity"]), length_m=float(c["wind_length_m"]))
+
+
+def episode_gusts(ep: dict, race) -> tuple:
+    """(Wind, (n, 2) gusts along / across the mean wind per control step, control dt) over the
+    race's time limit, as the env draws them (``mvm_env.conditions.gust_series``)."""
+    from mvm_env.conditions import gust_series
+
+    wind = episode_wind(ep)
+    dt = float(ep["setup"].control_dt)
+    n = int(math.ceil(race.time_limit / dt)) + 2
+    return wind, gust_series(wind, int(ep["conditions"]["gust_seed"]), n, dt), dt
+
+
+def gust_head_profile(ep: dict, race, x, t, step=GUST_STEP) -> tuple:
+    """((x...), (w...)): the gusts' head wind [m/s] (beyond the steady one) that a car at time
+    t(x) meets along the driven distance x, exactly as the env draws and applies them (the gust
+    of control step k held over it, head = -w.d at the car's heading)."""
+    from mvm_env.conditions import wind_components
+    from mvm_env.track import get_track
+
+    wind, g, dt = episode_gusts(ep, race)
+    n = len(g)
+    track = get_track(race.track)
+    xs = np.append(np.arange(0.0, race.distance, step), race.distance)
+    k = np.clip(np.floor(np.interp(xs, x, t) / dt + 1e-9).astype(np.int64), 0, n - 1)
+    h = np.interp(np.mod(race.start_at + xs, track.length), track.s, np.unwrap(track.heading))
+    w = wind_components(wind, h, g[k, 0], g[k, 1])[0] - wind_components(wind, h)[0]
+    return tuple(xs.tolist()), tuple(np.round(w, 9).tolist())
+
+
+def gust_optimum(ep: dict, race, settings: dict, first: dict, log=print) -> tuple:
+    """The optimum that also knows the episode's gusts: the race solved with the head wind the
+    gusts give along the previous solution's clock, until J* moves by < GUST_TOL (a fixed point
+    of x -> t(x) -> gusts(x)). first: the steady-wind optimum. Returns (result, race, J per
+    iteration)."""
+    opt, Js = first, [float(first["J"])]
+    for _ in range(GUST_ITERS):
+        race_g = race.with_(gust_head=gust_head_profile(ep, race, opt["x"], opt["t"]))
+        opt = reference_optimum(race_g, ep["params"], settings, log=log,
+                                warm=None if ep["params"].powertrain.freewheel else opt)
+        Js.append(float(opt["J"]))
+        if abs(Js[-1] - Js[-2]) <= GUST_TOL * abs(Js[-2]):
+            break
+    return opt, race_g, Js
+
+
+def run_schedule(V, M, config: dict, seeds, params=None) -> dict:
     """An open-loop V / brake schedule (one value per control step) in the env: race results
-    per seed (``mvm_lab.rollout``)."""
+    per seed (``mvm_lab.rollout``). params: the car the schedule's volts are meant for (the
+    action is a fraction of the battery EMF: the episode's car, not the config's nominal)."""
     from ..policy import ObsDecoder, SchedulePolicy
     from ..rollout import rollout
 
-    dec = ObsDecoder(config)
+    dec = ObsDecoder(config, params)
     pol = SchedulePolicy(V, M, dec.control_dt, dec, name="schedule")
     return rollout(pol, config, seeds=list(seeds))["race"]
 
@@ -226,7 +305,9 @@ def replay_episode(opt: dict, race, ep: dict, log=print) -> dict:
     setup = ep["setup"]
     k = ep["known"]
     track = get_track(race.track)
-    hw = head_wind_fn(track, k["wind_speed"], k["wind_from_deg"])
+    # the reference that knows the gusts drives in them (by the clock, as the env has them)
+    hw = head_wind_fn(track, k["wind_speed"], k["wind_from_deg"],
+                      episode_gusts(ep, race) if race.gust_head else None)
     rp = replay(opt, race, ep["params"], control_dt=setup.control_dt, head_wind=hw, log=log)
     V, M = rp["V"], rp["M"]
     base = {kk: vv for kk, vv in ep["config"].items() if kk not in ("randomize", "wind")}
@@ -238,12 +319,16 @@ def replay_episode(opt: dict, race, ep: dict, log=print) -> dict:
            "gap": (r1["energy_Wh"] * WH - opt["J"]) / opt["J"] if r1["finished"] else math.nan,
            "V": np.round(V, 5).tolist(), "M": np.round(M, 4).tolist()}
     if ep["seed"] is not None:
-        r2 = _race_row(run_schedule(V, M, ep["config"], [ep["seed"]]))
+        r2 = _race_row(run_schedule(V, M, ep["config"], [ep["seed"]], ep["params"]))
         out["episode"] = r2
         out["gust_cost"] = ((r2["energy_Wh"] - r1["energy_Wh"]) / r1["energy_Wh"]
                             if r1["finished"] and r2["finished"] else math.nan)
+        if race.gust_head:             # its gap is in the conditions it solved for
+            out["gap"] = ((r2["energy_Wh"] * WH - opt["J"]) / opt["J"] if r2["finished"]
+                          else math.nan)
     log(f"[{race.name}] replay in the env, steady wind: {'finished' if r1['finished'] else 'DNF'}"
-        f" {r1['time']:.2f} s, {r1['energy_Wh']:.3f} Wh (gap {100 * out['gap']:+.2f} %)"
+        f" {r1['time']:.2f} s, {r1['energy_Wh']:.3f} Wh (gap {100 * out['gap']:+.2f} %"
+        f"{' in the episode' if race.gust_head else ''})"
         + (f"; in the episode (gusts): {out['episode']['energy_Wh']:.3f} Wh, "
            f"{'finished' if out['episode']['finished'] else out['episode'].get('dnf_reason')}"
            if "episode" in out else ""))
@@ -253,12 +338,14 @@ def replay_episode(opt: dict, race, ep: dict, log=print) -> dict:
 # --- cached per-episode optimum -----------------------------------------------------------------
 def episode_optimum(env="SilesiaLap", seed=None, config=None, *, params=None, freewheel=None,
                     settings=None, stop_at=STOP_POINT, replay=True, cache=True, solve=True,
-                    log=print) -> dict:
+                    gusts=False, log=print) -> dict:
     """The cached per-episode optimum (module docstring): a JSON-able dict with J_star [J],
     J_star_Wh, the known conditions, solver status and times, and the replay (paper's car).
 
     params: the nominal car (default car); freewheel: its powertrain.freewheel (None: as the
     car has it). solve=False: raise FileNotFoundError instead of solving a missing entry.
+    gusts: the reference that also knows the episode's gusts (``gust_optimum``, from the
+    steady-wind solution); the nominal episode has none, so it is the steady one there.
     """
     if freewheel is not None:
         params = (params or CarParams()).replace(freewheel=bool(freewheel))
@@ -267,28 +354,37 @@ def episode_optimum(env="SilesiaLap", seed=None, config=None, *, params=None, fr
     st = settings_for(fmt, **(settings or {}))
     fw = ep["params"].powertrain.freewheel
     do_replay = replay and not fw
-    key = cache_key(ep, st, stop_at, do_replay)
+    gusts = bool(gusts) and seed is not None
+    key = cache_key(ep, st, stop_at, do_replay, gusts)
     path = cache_dir(fmt) / f"{key}.json"
     if cache and path.exists():
         return json.loads(path.read_text())
     if not solve:
-        raise FileNotFoundError(f"{path}: no cached per-episode optimum for {fmt} seed {seed}; "
-                                f"run python -m mvm_lab.optimal.episode --format {fmt} "
-                                f"--seeds {seed if seed is not None else 'nominal'}")
+        raise FileNotFoundError(f"{path}: no cached per-episode optimum for {fmt} seed {seed}"
+                                f"{' with gusts' if gusts else ''}; run python -m "
+                                f"mvm_lab.optimal.episode --format {fmt} --seeds "
+                                f"{seed if seed is not None else 'nominal'}"
+                                f"{' --freewheel' if fw else ''}{' --gusts' if gusts else ''}")
     race = episode_race(ep, stop_at)
+    t0 = time.perf_counter()
     opt = reference_optimum(race, ep["params"], st, log=log)
+    Js = None
+    if gusts:
+        opt, race, Js = gust_optimum(ep, race, st, opt, log=log)
+    seconds = time.perf_counter() - t0
     out = {"format": fmt, "seed": seed, "key": key, "code": CODE_VERSION,
            "params_hash": params_hash(ep["params"]), "freewheel": bool(fw),
            "known": ep["known"],
-           "unknown": {k: ep["conditions"][k] for k in ("wind_intensity", "wind_length_m",
-                                                        "gust_seed")},
+           "unknown": {} if gusts else {k: ep["conditions"][k] for k in GUST_KEYS},
+           "gusts": {k: ep["conditions"][k] for k in GUST_KEYS} if gusts else None,
+           "gust_iterations_Wh": None if Js is None else [J / WH for J in Js],
            "race": {"lap_length": race.lap_length, "laps": race.laps,
                     "time_limit": race.time_limit, "stops": list(race.stops),
                     "wind_speed": race.wind_speed, "wind_from_deg": race.wind_from_deg},
            "settings": st, "method": opt["method"], "J_star": float(opt["J"]),
            "J_star_Wh": float(opt["J"]) / WH, "T": float(opt["T"]),
            "status": opt.get("status"), "success": bool(opt.get("success", True)),
-           "iterations": opt.get("iterations"), "seconds": float(opt["seconds"]),
+           "iterations": opt.get("iterations"), "seconds": seconds,
            "ipopt_seconds": opt.get("seconds_ipopt"),
            "dp": opt.get("dp"), "inf_pr": opt.get("inf_pr"), "inf_du": opt.get("inf_du"),
            "profile": {"x": np.round(opt["x"][::5], 3).tolist(),
@@ -340,6 +436,8 @@ def main(argv=None):
     ap.add_argument("--freewheel", action="store_true", help="the car with a freewheel (DP)")
     ap.add_argument("--car", help="nominal car TOML (default: the default car)")
     ap.add_argument("--ds", type=float, help="NLP step [m] (default: per format)")
+    ap.add_argument("--gusts", action="store_true",
+                    help="the reference that also knows the episode's gusts")
     ap.add_argument("--no-replay", action="store_true")
     ap.add_argument("--no-cache", action="store_true", help="solve again, do not write")
     ap.add_argument("--json", help="write the list of results (without schedules) here")
@@ -350,14 +448,17 @@ def main(argv=None):
         t0 = time.perf_counter()
         r = episode_optimum(a.format, seed, params=params, freewheel=a.freewheel or None,
                             settings={"ds": a.ds}, replay=not a.no_replay,
-                            cache=not a.no_cache)
+                            cache=not a.no_cache, gusts=a.gusts)
         rp = r.get("replay") or {}
         k = r["known"]
         print(f"{r['format']} seed {seed}: J* = {r['J_star_Wh']:.4f} Wh ({r['status']}, "
               f"{r['seconds']:.1f} s solve) m_driver {k['m_driver']:.1f} c1 {k['c1']:.3f} "
               f"roll {k['roll_scale']:.3f} V_batt {k['V_batt']:.2f} wind {k['wind_speed']:.2f} "
               f"m/s from {k['wind_from_deg']:.0f} deg; replay gap "
-              f"{100 * rp.get('gap', math.nan):+.2f} % [{time.perf_counter() - t0:.0f} s]",
+              f"{100 * rp.get('gap', math.nan):+.2f} %"
+              + (f"; with gusts from {r['gust_iterations_Wh'][0]:.4f} Wh in "
+                 f"{len(r['gust_iterations_Wh']) - 1} solves" if r.get("gusts") else "")
+              + f" [{time.perf_counter() - t0:.0f} s]",
               flush=True)
         rows.append({kk: vv for kk, vv in r.items() if kk != "profile"} |
                     {"replay": {kk: vv for kk, vv in rp.items() if kk not in ("V", "M")}})

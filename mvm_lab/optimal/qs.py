@@ -240,6 +240,18 @@ def coast_accel(v, grade, kappa, w_head, coupled, c, Mx, My, rx, ry):
     return a
 
 
+@njit(cache=True)
+def drive_accel(v, M_em, omega_m, grade, kappa, w_head, c, Mx, My, rx, ry):
+    """Acceleration [m/s^2] of the coupled car at the motor's torque M_em [N*m] (= L_sr(I) I^2,
+    from a measured current) and speed omega_m, driving the wheels: the inverse of ``drive``,
+    m_w a + F_res = eta i12 / R (M_em - M_res - J_r i12 a / R)."""
+    F_res, _, _ = resistance(v, grade, kappa, w_head, c, rx, ry)
+    i12, R, eta = c[C_I12], c[C_R], c[C_ETA]
+    M_res = _interp(omega_m, Mx, My)
+    return (eta * i12 / R * (M_em - M_res) - F_res) / (c[C_M_W] + eta * c[C_J_R] * i12 * i12
+                                                       / (R * R))
+
+
 def spin_up_energy(car: QSCar, omega, currents=None, n=400):
     """Least battery energy [J] to spin the free rotor from rest to each omega [rad/s] at a
     constant current (the best of ``currents``): int V I dt with J_r domega/dt = M_em - M_res."""
@@ -285,7 +297,8 @@ def spin_down_time(car: QSCar, omega0, n=2000) -> float:
 class Course:
     """The race on the distance grid: nodes x (N+1), per step ds, grade, |kappa| (rms), head
     wind; fixed: per node the required speed (nan: free); road_id: per step the index of its
-    road sample in the (unique) lap arrays, so identical laps share stage costs."""
+    road sample in the (unique) lap arrays, so identical laps share stage costs; n_lap: the
+    number of road samples (one lap's steps; every step's, with a known ``gust_head``)."""
 
     x: np.ndarray
     ds: np.ndarray
@@ -341,6 +354,16 @@ def course(spec: CircuitRace, ds=1.0) -> Course:
                        np.unwrap(track.heading)).reshape(uu.shape)
         beta = math.radians(spec.wind_from_deg)
         head = spec.wind_speed * np.sin(beta + hd).mean(axis=1)
+    road_id = np.tile(np.arange(n_lap), spec.laps)
+    ds_all = np.tile(dsk, spec.laps)
+    if spec.gust_head:
+        # a head wind known along the race: every step is its own road sample
+        gx, gw = (np.asarray(a, float) for a in spec.gust_head)
+        sub = (np.arange(8) + 0.5) / 8
+        extra = np.interp(x[:-1, None] + ds_all[:, None] * sub[None, :], gx, gw).mean(axis=1)
+        grade, kappa, head = grade[road_id], kappa[road_id], head[road_id] + extra
+        n_lap = len(ds_all)
+        road_id = np.arange(n_lap)
     fixed = np.full(len(x), np.nan)
     if spec.start == "standing":
         fixed[0] = 0.0
@@ -348,8 +371,7 @@ def course(spec: CircuitRace, ds=1.0) -> Course:
         fixed[-1] = 0.0
     for xs_ in spec.stop_positions():
         fixed[int(np.argmin(np.abs(x - xs_)))] = 0.0
-    road_id = np.tile(np.arange(n_lap), spec.laps)
-    return Course(x, np.tile(dsk, spec.laps), grade, kappa, head, fixed, road_id, n_lap)
+    return Course(x, ds_all, grade, kappa, head, fixed, road_id, n_lap)
 
 
 # --- the DP kernels ---------------------------------------------------------------------------

@@ -1,0 +1,95 @@
+"""The identify-and-re-plan driver (``mvm_lab.replan``) against the plan tracker on held-out
+seeds, for the freewheel car (default) or the paper's car (``--paper``).
+
+    python benchmarks/replan_day.py [--format SilesiaLap] [--seeds 1000000-1000019] [--paper]
+        [--mass | --no-mass] [--replan-at 150,250,400,600,800,1000] [--oracle] [--no-tracker]
+        [--gusts] [--grid 0.025,4]
+
+--oracle: re-plan at the same points on the episode's true car and steady wind instead of the
+fitted ones (what the identification could at best give). --gusts: judge against the
+per-episode optimum that also knows the gusts (docs/circuit_metrics.md section 2). Per seed:
+the last fitted day (driver mass, rolling scale, wind) beside the episode's true one, and each
+driver's (J - J*_c) / J*_c; the means over the finishers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+DAY = ("m_driver", "roll_scale", "wind_speed", "wind_from_deg")
+
+
+def main(argv=None):
+    from mvm_env.params import load_car
+    from mvm_lab.optimal.episode import episode_optimum, parse_seeds
+    from mvm_lab.plan_tracker import PlanTracker, freewheel_tracker
+    from mvm_lab.policy import ObsDecoder
+    from mvm_lab.replan import ReplanDriver
+    from mvm_lab.rollout import rollout
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--format", default="SilesiaLap")
+    ap.add_argument("--seeds", default="1000000-1000019")
+    ap.add_argument("--paper", action="store_true", help="the paper's car (no freewheel)")
+    ap.add_argument("--mass", action=argparse.BooleanOptionalAction, default=None,
+                    help="fit the driver's mass (default: the freewheel car does, the paper's "
+                         "car keeps the nominal)")
+    ap.add_argument("--grid", help="the re-plan's DP grid dv,ds [m/s, m] (default: the "
+                                   "driver's, per car)")
+    ap.add_argument("--gusts", action="store_true",
+                    help="judge against the optimum that also knows the gusts")
+    ap.add_argument("--replan-at", help="comma-separated distances [m] (default: the driver's)")
+    ap.add_argument("--oracle", action="store_true", help="re-plan on the true day")
+    ap.add_argument("--no-tracker", action="store_true", help="leave out the plan tracker")
+    ap.add_argument("--json", help="write the rows here")
+    a = ap.parse_args(argv)
+    seeds = parse_seeds(a.seeds)
+    car = load_car("default" if a.paper else "freewheel")
+    cfg = {"format": a.format, "car": car, "randomize": True}
+    opts = [episode_optimum(a.format, s, params=car, solve=False, gusts=a.gusts)
+            for s in seeds]
+    J = np.array([o["J_star_Wh"] for o in opts])
+    known = [o["known"] for o in opts]              # the episode's true car and steady wind
+    at = tuple(float(x) for x in a.replan_at.split(",")) if a.replan_at else None
+
+    class Oracle(ReplanDriver):
+        def day(self, row, j):
+            return {q: known[j][q] for q in DAY}
+
+    dec = ObsDecoder({"format": a.format, "car": car})
+    if a.grid:
+        import mvm_lab.replan as R
+
+        grid = tuple(float(q) for q in a.grid.split(","))
+        R.DP_GRID_PAPER = R.DP_GRID = grid          # the module's setting, for this run
+    rp = (Oracle if a.oracle else ReplanDriver)(dec, replan_at=at, fit_mass=a.mass)
+    out = {}
+    tracker = PlanTracker(dec) if a.paper else freewheel_tracker(dec)
+    drivers = [("replan", rp)] + ([] if a.no_tracker else [("plan_tracker", tracker)])
+    for name, pol in drivers:
+        r = rollout(pol, cfg, seeds=seeds)["race"]
+        fin = np.asarray(r["finished"], bool)
+        over = np.where(fin, np.asarray(r["energy_Wh"], float) / J - 1.0, np.nan)
+        out[name] = over
+        print(f"{name}: finished {fin.sum()}/{len(seeds)}, mean (J - J*_c) / J*_c of the "
+              f"finishers {100 * np.nanmean(over):+.2f} %")
+    rows = []
+    for j, s in enumerate(seeds):
+        rows.append({"seed": s, "true": {q: known[j][q] for q in DAY},
+                     "fit": (rp.fits.get(j) or [{}])[-1],
+                     **{name: float(out[name][j]) for name in out}})
+    for r in rows:
+        print(r["seed"], "true", {q: round(v, 2) for q, v in r["true"].items()}, "fit",
+              {q: round(v, 2) for q, v in r["fit"].items() if q in r["true"]},
+              ", ".join(f"{name} {100 * r[name]:+.2f} %" for name in out))
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump({"rows": rows, "fits": rp.fits}, fh, indent=1, default=float)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
