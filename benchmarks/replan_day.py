@@ -60,12 +60,9 @@ def main(argv=None):
             return {q: known[j][q] for q in DAY}
 
     dec = ObsDecoder({"format": a.format, "car": car})
-    if a.grid:
-        import mvm_lab.replan as R
-
-        grid = tuple(float(q) for q in a.grid.split(","))
-        R.DP_GRID_PAPER = R.DP_GRID = grid          # the module's setting, for this run
-    rp = (Oracle if a.oracle else ReplanDriver)(dec, replan_at=at, fit_mass=a.mass)
+    grid = tuple(float(q) for q in a.grid.split(",")) if a.grid else None
+    rp = (Oracle if a.oracle else ReplanDriver)(dec, replan_at=at, fit_mass=a.mass,
+                                                dp_grid=grid)
     out = {}
     tracker = PlanTracker(dec) if a.paper else freewheel_tracker(dec)
     drivers = [("replan", rp)] + ([] if a.no_tracker else [("plan_tracker", tracker)])

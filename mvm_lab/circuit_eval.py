@@ -198,13 +198,15 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
     if "adaptive_cruise" not in results:
         raise ValueError(f"{fmt}: no adaptive_cruise baseline ({notes.get('adaptive_cruise')})"
                          "; NS_c needs it")
-    judged = {r: _judge(results, np.array([o["J_star_Wh"] for o in opts[r]]), min_headroom,
-                        n_boot, len(seeds)) for r in refs}
-    main, J_star = judged[refs[0]], np.array([o["J_star_Wh"] for o in opts[refs[0]]])
+    J_star = {r: np.array([o["J_star_Wh"] for o in opts[r]]) for r in refs}
+    judged, per_ep = {}, {}
+    for r in refs:
+        judged[r], per_ep[r] = _judge(results, J_star[r], min_headroom, n_boot, len(seeds))
+    main = per_ep[refs[0]]
     episodes = []
     for j, s in enumerate(seeds):
         o = opts[refs[0]][j]
-        ep = {"seed": s, "J_star_Wh": float(J_star[j]), "headroom_ac": main["h"][j],
+        ep = {"seed": s, "J_star_Wh": float(J_star[refs[0]][j]), "headroom_ac": main["h"][j],
               "known": o["known"], "status": o["status"],
               "J_star_Wh_by_reference": {r: float(opts[r][j]["J_star_Wh"]) for r in refs}}
         rp = o.get("replay") or {}
@@ -220,16 +222,15 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
                         "dnf_reason": res["race"]["dnf_reason"][j],
                         "G_c": float(main["G"][name][j]), "NS_c": float(main["NS"][name][j])}
         episodes.append(ep)
-    for v in judged.values():
-        v.pop("G"), v.pop("NS"), v.pop("h")
     out = {"format": fmt, "freewheel": bool(freewheel), "reference": refs[0], "seeds": seeds,
            "min_headroom": min_headroom, **judged[refs[0]], "judged": judged,
            "episodes": episodes, "notes": notes, "seconds": time.perf_counter() - t0}
     return out
 
 
-def _judge(results: dict, J_star, min_headroom, n_boot, n_episodes) -> dict:
-    """Per-policy G_c, NS_c and overspend against one J*_c per episode."""
+def _judge(results: dict, J_star, min_headroom, n_boot, n_episodes) -> tuple:
+    """Per-policy G_c, NS_c and overspend against one J*_c per episode: (the summary rows and
+    J* statistics, the per-episode {G, NS: {policy: array}, h: headroom})."""
     J_ac = results["adaptive_cruise"]["J"]
     h = headroom(J_ac, J_star)
     rows, G_all, NS_all = [], {}, {}
@@ -248,8 +249,8 @@ def _judge(results: dict, J_star, min_headroom, n_boot, n_episodes) -> dict:
                                                                    fin) if not f})})
     return {"rows": rows, "J_star": summarize(J_star, n_boot),
             "J_star_range": [float(np.min(J_star)), float(np.max(J_star))],
-            "headroom_ac": summarize(h, n_boot), "ns_eligible": int(np.sum(h >= min_headroom)),
-            "G": G_all, "NS": NS_all, "h": [float(x) for x in h]}
+            "headroom_ac": summarize(h, n_boot), "ns_eligible": int(np.sum(h >= min_headroom))
+            }, {"G": G_all, "NS": NS_all, "h": [float(x) for x in h]}
 
 
 def _ci(s, key, scale=100.0, fmt="{:.2f}"):

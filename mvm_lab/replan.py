@@ -141,7 +141,7 @@ class ReplanDriver(BasePolicy):
     """The nominal schedule, re-planned at each of ``replan_at`` (module docstring)."""
 
     def __init__(self, decoder: ObsDecoder, replan_at=None, fit_mass=None, name="replan",
-                 log=None):
+                 log=None, dp_grid=None):
         from .optimal.env_race import race_from_env
         from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
 
@@ -150,6 +150,7 @@ class ReplanDriver(BasePolicy):
         self.freewheel = bool(decoder.params.powertrain.freewheel)
         # the paper car's drive samples cannot tell the mass from the drag: keep the nominal
         self.fit_mass = self.freewheel if fit_mass is None else bool(fit_mass)
+        self.dp_grid = tuple(dp_grid or (DP_GRID if self.freewheel else DP_GRID_PAPER))
         self.dec, self.name, self.log = decoder, name, log
         race = race_from_env(decoder.config)
         if replan_at is None:       # a race of laps: its first lap is a small part of it
@@ -167,12 +168,11 @@ class ReplanDriver(BasePolicy):
                                                     config=decoder.config), decoder,
                                           **WINDY_DRIVER)
         else:                       # the paper's car: the plan tracker, one per row (it has state)
+            from .optimal.qs import QSCar
             from .plan_tracker import plan_for
 
             self.nominal_plan = plan_for(decoder.config, decoder.params)
-        from .optimal.qs import QSCar
-
-        self._L_sr = QSCar.from_params(decoder.params).L_sr      # the motor is the team's own
+            self._L_sr = QSCar.from_params(decoder.params).L_sr    # the motor is the team's own
         self.reset()
 
     def reset(self):
@@ -243,7 +243,8 @@ class ReplanDriver(BasePolicy):
         sm["grade"].append(0.5 * (g0 + d["grade_0m"][j]))
         sm["kappa"].append(0.5 * (k0 + d["kappa_0m"][j]))
         sm["kind"].append(kind)
-        sm["M_em"].append(0.5 * (self.M_em(I0) + self.M_em(d["I"][j])))
+        sm["M_em"].append(0.5 * (self.M_em(I0) + self.M_em(d["I"][j])) if kind == DRIVE
+                          else 0.0)
         sm["omega"].append(0.5 * (om0 + d["omega_motor"][j]))
 
     def day(self, row, j):
@@ -257,8 +258,8 @@ class ReplanDriver(BasePolicy):
 
     def _tracker(self, res, old):
         """The paper car's plan tracker on the re-planned rest of the race (the DP's speed,
-        clock and drive voltage), carrying on the old tracker's state (its PI integral, the
-        stop's offset)."""
+        clock and drive voltage), carrying on the old tracker's stop state; its PI integral
+        starts again."""
         from .plan_tracker import PlanTracker
 
         V = np.where(np.asarray(res.I) > 1e-3, res.V, 0.0)
@@ -279,7 +280,7 @@ class ReplanDriver(BasePolicy):
         from .optimal.env_race import race_from_env
         from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, qs_car
         from .optimal.circuit_spec import CircuitSpecError
-        from .optimal.qs import DP, QSCar
+        from .optimal.qs import DP
 
         day = self.day(row, j)
         # the rollout steps a finished row on into its next episode: keep the first's fits
@@ -293,11 +294,11 @@ class ReplanDriver(BasePolicy):
         car = p.replace(m_driver=day["m_driver"], roll_scale=day["roll_scale"])
         race = race_from_env(self.dec.config, wind_speed=day["wind_speed"],
                              wind_from_deg=day["wind_from_deg"])
-        dv, ds = DP_GRID if self.freewheel else DP_GRID_PAPER
+        dv, ds = self.dp_grid
         try:
-            res = DP(race, qs_car(car) if self.freewheel else QSCar.from_params(car), dv=dv,
-                     ds=ds).solve_from(float(d["x"][j]), float(d["v"][j]), float(d["t"][j]),
-                                       bool(d["coupled"][j] > 0.5))
+            res = DP(race, qs_car(car), dv=dv, ds=ds).solve_from(
+                float(d["x"][j]), float(d["v"][j]), float(d["t"][j]),
+                bool(d["coupled"][j] > 0.5))
         except CircuitSpecError as e:     # too late for any schedule: the pace floor's job
             row["fits"].append(dict(day, x=float(d["x"][j]), kept="schedule", error=str(e)))
             return
