@@ -3,11 +3,13 @@ seeds, for the freewheel car (default) or the paper's car (``--paper``).
 
     python benchmarks/replan_day.py [--format SilesiaLap] [--seeds 1000000-1000019] [--paper]
         [--mass | --no-mass] [--replan-at 150,250,400,600,800,1000] [--oracle] [--no-tracker]
-        [--gusts] [--grid 0.025,4]
+        [--gusts] [--grid 0.025,4] [--margin 0.3] [--end-guard 0.1 | --no-end-guard] [--no-nlp]
 
 --oracle: re-plan at the same points on the episode's true car and steady wind instead of the
 fitted ones (what the identification could at best give). --gusts: judge against the
-per-episode optimum that also knows the gusts (docs/circuit_metrics.md section 2). Per seed:
+per-episode optimum that also knows the gusts (docs/circuit_metrics.md section 2). --margin,
+--end-guard, --no-nlp: the paper car's time in hand, its finish guard, and following the DP's
+rest unpolished (docs/circuit_metrics.md section 6). Per seed:
 the last fitted day (driver mass, rolling scale, wind) beside the episode's true one, and each
 driver's (J - J*_c) / J*_c; the means over the finishers.
 """
@@ -42,6 +44,13 @@ def main(argv=None):
     ap.add_argument("--gusts", action="store_true",
                     help="judge against the optimum that also knows the gusts")
     ap.add_argument("--replan-at", help="comma-separated distances [m] (default: the driver's)")
+    ap.add_argument("--margin", type=float, help="the paper car's time in hand [s] (default: "
+                                                  "the driver's)")
+    ap.add_argument("--end-guard", type=float,
+                    help="the paper car's finish guard [s] (default: the driver's)")
+    ap.add_argument("--no-end-guard", action="store_true", help="the paper car: no guard")
+    ap.add_argument("--no-nlp", action="store_true",
+                    help="the paper car: follow the DP's rest, not polished by the NLP")
     ap.add_argument("--oracle", action="store_true", help="re-plan on the true day")
     ap.add_argument("--no-tracker", action="store_true", help="leave out the plan tracker")
     ap.add_argument("--json", help="write the rows here")
@@ -61,8 +70,11 @@ def main(argv=None):
 
     dec = ObsDecoder({"format": a.format, "car": car})
     grid = tuple(float(q) for q in a.grid.split(",")) if a.grid else None
+    kw = {k: q for k, q in (("margin", a.margin), ("end_guard", a.end_guard)) if q is not None}
+    if a.no_end_guard:
+        kw["end_guard"] = None
     rp = (Oracle if a.oracle else ReplanDriver)(dec, replan_at=at, fit_mass=a.mass,
-                                                dp_grid=grid)
+                                                dp_grid=grid, nlp=not a.no_nlp, **kw)
     out = {}
     tracker = PlanTracker(dec) if a.paper else freewheel_tracker(dec)
     drivers = [("replan", rp)] + ([] if a.no_tracker else [("plan_tracker", tracker)])

@@ -30,6 +30,12 @@ gusts differ, so the driver closes the loop (``PlanTracker``):
   stop point - x_rest: it launches with the plan's launch voltage (not the voltage the plan
   has at the car's x, already 3 m/s into its launch: that doubled the copper loss of the
   relaunch) and blends back onto the plan's clock;
+* the finish guard (``end_guard`` g [s], off by default): a plan that ends in a long coast
+  to the line keeps its time only if the car coasts as the plan's car does, and a lighter
+  driver slows sooner. Over the last ``END_M`` metres the car predicts its lag at the line,
+  lag + max(v*(x) / v - 1, 0) (time the plan has left), and where that exceeds margin - g
+  it holds its speed: v_ref >= v, with the voltage that holds v on this grade (the series
+  motor's torque goes as V^2, so a PI alone near 0 V does nothing) and the PI integral on;
 * feed-forward: V* per NLP step (piecewise constant, as the NLP has it), so the drive of the
   first step after a stop is not smeared into the coast before it.
 
@@ -54,6 +60,7 @@ PLAN_DIR = Path(__file__).resolve().parent / "cache" / "plans"
 PLAN_VERSION = "plan-1"
 PLAN_DS = 2.0            # [m] NLP step of the plan (refinement 2 -> 1 m: < 0.01 %)
 BLEND_M = 30.0           # [m] after a stop, the plan offset fades out over this distance
+END_M = 150.0            # [m] the finish guard's stretch before the line
 
 
 def plan_key(config: dict, params=None) -> str:
@@ -109,8 +116,7 @@ class PlanTracker(CircuitPolicy):
 
     def __init__(self, decoder, plan: dict | None = None, kp=8.0, ki=1.0, k_t=0.05,
                  margin=0.5, k_ff=1.0, f_floor=0.9, floor_frac=0.25, t_res=20.0, c_grip=0.6,
-                 a_stop=0.2,
-                 s_stop=20.0, name="plan_tracker"):
+                 a_stop=0.2, s_stop=20.0, end_guard=None, end_m=END_M, name="plan_tracker"):
         super().__init__(decoder, c_grip=c_grip, a_stop=a_stop, s_stop=s_stop)
         plan = plan or plan_for(decoder.config, decoder.params)
         self.x = np.asarray(plan["x"], float)
@@ -123,6 +129,7 @@ class PlanTracker(CircuitPolicy):
         self.V_plan = np.asarray(plan["V"], float)
         self.kp, self.ki, self.k_t, self.k_ff = kp, ki, k_t, k_ff
         self.margin, self.f_floor, self.t_res = margin, f_floor, t_res
+        self.end_guard, self.end_m, self._qs = end_guard, float(end_m), None
         self.x_floor = floor_frac * float(decoder.task.distance)
         zone = decoder.course.stop_zone
         self.s_plan = 0.0
@@ -158,11 +165,13 @@ class PlanTracker(CircuitPolicy):
         floor = _col(self.f_floor, n) * d["x_remaining"] / np.maximum(t_left, 1.0)
         v_ref = np.where(d["x_remaining"] < self.x_floor, np.maximum(v_ref, floor), v_ref)
         V_ff = _col(self.k_ff, n) * self.V_plan[self.step_of(x)]
+        v_ref, V_ff, guard = self.finish_guard(d, n, x, lag, v_ref, V_ff)
         v_ref, brake, final = self.stop_and_corners(d, n, v_ref, V_ff > 0.0)
         e = v_ref - v
         # the integral learns the day's offset where the plan drives; frozen where it coasts
         # or brakes (V* = 0), so a long glide into a stop does not wind it down
-        integ = np.where(V_ff > 0.0, st["i"] + _col(self.ki, n) * e * self.dt, st["i"])
+        learn = (V_ff > 0.0) | guard
+        integ = np.where(learn, st["i"] + _col(self.ki, n) * e * self.dt, st["i"])
         integ = np.clip(integ, -0.3 * self.V_max, 0.3 * self.V_max)
         V = V_ff + integ + _col(self.kp, n) * e
         V_cap = 20.0 + K_TRACTION * v
@@ -170,6 +179,32 @@ class PlanTracker(CircuitPolicy):
         V = np.clip(np.minimum(V, np.maximum(V_cap, V_ff)), 0.0, self.V_max)
         V = np.where((brake > 0.0) | final, 0.0, V)
         return self.action(V, brake)
+
+    def finish_guard(self, d, n, x, lag, v_ref, V_ff):
+        """(v_ref, V_ff, late): over the last ``end_m`` metres, a car that would finish more
+        than margin - end_guard behind the plan's clock at its present shortfall holds its
+        speed, with the voltage that holds it on this grade (module docstring)."""
+        late = np.zeros(n, bool)
+        if self.end_guard is None:
+            return v_ref, V_ff, late
+        v = np.maximum(d["v"], 0.5)
+        short = np.maximum(np.interp(x, self.x, self.v_plan) / v - 1.0, 0.0)
+        lag_end = lag + short * (self.t_plan[-1] - np.interp(x, self.x, self.t_plan))
+        late = (d["x_remaining"] < self.end_m) & (lag_end > self.margin - self.end_guard) \
+            & (d["stop_due"] <= 0.5)
+        for j in np.flatnonzero(late):
+            V_ff[j] = max(V_ff[j], self.V_hold(d["v"][j], d["grade_0m"][j], d["kappa_0m"][j]))
+        return np.where(late, np.maximum(v_ref, d["v"]), v_ref), V_ff, late
+
+    def V_hold(self, v, grade, kappa):
+        """The nominal car's quasi-steady voltage [V] to hold speed v here (no wind)."""
+        from .optimal.qs import QSCar, drive
+
+        if self._qs is None:
+            self._qs = QSCar.from_params(self.dec.params).args()
+        _, _, V, st = drive(float(v), 0.0, float(grade), abs(float(kappa)), 0.0, True,
+                            *self._qs)
+        return V if st == 0 else 0.0
 
     def stop_and_corners(self, d, n, v_ref, drives):
         """(v_ref, brake fraction, brake-to-stop mask): the plan's own speed into a stop, a

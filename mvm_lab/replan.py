@@ -29,7 +29,9 @@ file, which a team has. ``ReplanDriver``:
 4. re-solves the rest of the race from the car's own state (``qs.DP.solve_from``: the next
    node at the car's speed, the time left; 2 s a lap) for the fitted car and wind, and from
    then on follows that schedule (its clock, the pace floor and the stop as before). A car
-   too late for any schedule keeps the one it has, whose pace floor drives it home.
+   too late for any schedule keeps the one it has, whose pace floor drives it home. The
+   paper car's rest is polished by the NLP (``optimal.circuit.solve_from``) and followed by
+   a plan tracker with ``REPLAN_MARGIN`` in hand and the finish guard ``END_GUARD``.
 
 A re-plan from the start instead would put the car behind or ahead of the new schedule's
 clock, and that catch-up costs more than knowing the day saves (docs/circuit_metrics.md
@@ -61,7 +63,8 @@ SIGMA_A, T_CORR = 0.015, 5.0
 GLIDE, COAST, DRIVE = 0, 1, 2
 I_MIN = 2.0            # [A] a drive sample's current at both ends of its period
 SAMPLE_KEYS = ("s", "v", "a", "grade", "kappa", "kind", "M_em", "omega")
-REPLAN_MARGIN = 0.7    # [s] the paper car's re-planned tracker finishes this early
+REPLAN_MARGIN = 0.3    # [s] the paper car's re-planned tracker finishes this early
+END_GUARD = 0.1        # [s] and its finish guard (plan_tracker.PlanTracker end_guard)
 #: the re-plan's DP grid (dv [m/s], ds [m]): the freewheel car's, the paper car's
 #: (the paper car cruises: its plan needs the finer speed grid, and 4 m steps do as well as 2)
 DP_GRID, DP_GRID_PAPER = (0.05, 1.0), (0.025, 4.0)
@@ -141,7 +144,8 @@ class ReplanDriver(BasePolicy):
     """The nominal schedule, re-planned at each of ``replan_at`` (module docstring)."""
 
     def __init__(self, decoder: ObsDecoder, replan_at=None, fit_mass=None, name="replan",
-                 log=None, dp_grid=None):
+                 log=None, dp_grid=None, nlp=True, margin=REPLAN_MARGIN,
+                 end_guard=END_GUARD):
         from .optimal.env_race import race_from_env
         from .optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
 
@@ -151,7 +155,8 @@ class ReplanDriver(BasePolicy):
         # the paper car's drive samples cannot tell the mass from the drag: keep the nominal
         self.fit_mass = self.freewheel if fit_mass is None else bool(fit_mass)
         self.dp_grid = tuple(dp_grid or (DP_GRID if self.freewheel else DP_GRID_PAPER))
-        self.dec, self.name, self.log = decoder, name, log
+        self.dec, self.name, self.log, self.nlp = decoder, name, log, bool(nlp)
+        self.margin, self.end_guard = float(margin), end_guard
         race = race_from_env(decoder.config)
         if replan_at is None:       # a race of laps: its first lap is a small part of it
             L = race.lap_length
@@ -263,17 +268,29 @@ class ReplanDriver(BasePolicy):
         from .plan_tracker import PlanTracker
 
         V = np.where(np.asarray(res.I) > 1e-3, res.V, 0.0)
-        # the rest of the plan uses all the time left: keep time in hand (the nominal
-        # tracker's), but never more than half of what is left
+        # the rest of the plan uses all the time left: keep time in hand, but never more
+        # than half of what is left
         T_left = float(self.dec.task.time_limit) - float(res.t[0])
         new = PlanTracker(self.dec, plan={"x": res.x, "v": res.v, "t": res.t, "V": V},
-                          margin=min(REPLAN_MARGIN, 0.5 * T_left))
+                          margin=min(self.margin, 0.5 * T_left), end_guard=self.end_guard)
         if old._state is not None:
             new._state = {k: v.copy() for k, v in old._state.items()}
             # the PI integral learnt the old plan's offset from the day; the new plan's
             # feed-forward is the fitted day's, so it starts again from zero
             new._state["i"][:] = 0.0
         return new
+
+    def _polish(self, race, car, res, d, j):
+        """The paper car's DP rest polished by the NLP on the plan's own step (its DP grid
+        costs ~0.1 % on a lap); the DP's if IPOPT does not converge."""
+        from .optimal.circuit import solve_from
+        from .plan_tracker import PLAN_DS
+
+        if not self.nlp:
+            return res
+        out = solve_from(race, car, float(d["x"][j]), float(d["v"][j]), float(d["t"][j]),
+                         warm={"x": res.x, "v": res.v, "I": res.I}, ds=PLAN_DS)
+        return _Rest(out) if out["success"] else res
 
     def _replan(self, row, d, j):
         """Re-solve the rest of the race from the car's state for the day fitted so far."""
@@ -305,7 +322,17 @@ class ReplanDriver(BasePolicy):
         if self.freewheel:
             row["driver"] = ScheduleDriver(res, self.dec, **WINDY_DRIVER)
         else:
+            res = self._polish(race, qs_car(car), res, d, j)
             row["driver"] = self._tracker(res, row["driver"])
-        row["fits"].append(dict(day, x=float(d["x"][j]), J_rest_Wh=res.Wh))
+        row["fits"].append(dict(day, x=float(d["x"][j]), J_rest_Wh=res.Wh,
+                                rest="nlp" if isinstance(res, _Rest) else "dp"))
         if self.log:
             self.log(f"[replan] row {j} at {d['x'][j]:.0f} m: {day} -> rest {res.Wh:.3f} Wh")
+
+
+class _Rest:
+    """An NLP rest of the race in the DP result's terms (x, v, t, V, I, Wh)."""
+
+    def __init__(self, out: dict):
+        self.x, self.v, self.t = out["x"], out["v"], out["t"]
+        self.V, self.I, self.Wh = out["V"], out["I"], out["Wh"]

@@ -189,3 +189,29 @@ def test_solve_from_a_state_on_the_optimum_continues_it_and_meets_the_time_left(
         dp.solve_from(r.x[k], 5.0, spec.time_limit - 1.0)
     with pytest.raises(CircuitSpecError, match="solve_from: x = 700"):
         dp.solve_from(700.0, 5.0, 50.0)
+
+
+def test_the_nlp_rest_from_a_state_on_its_optimum_is_the_optimum_s_rest():
+    """Bellman for the NLP: from the optimum's own node state, the rest of the race costs the
+    optimum's remaining energy and ends at its time; from a late, slower state it still
+    meets the limit and the stop, at more energy."""
+    from mvm_lab.optimal.circuit import solve_circuit, solve_from
+    spec = CircuitRace("stop section", lap_length=400.0, time_limit=400.0 / 6.5, stops=(250.0,))
+    car = QSCar.from_params()
+    r = solve_circuit(spec, car, ds=2.0, dp_grid=(0.1, 2.0), log=lambda *a: None)
+    assert r["success"]
+    k = int(np.searchsorted(r["x"], 100.0))
+    warm = {"x": r["x"][k:], "v": r["v"][k:], "I": r["I"][k:]}
+    rest = solve_from(spec, car, r["x"][k], r["v"][k], r["t"][k], warm, ds=2.0)
+    assert rest["success"] and rest["x"][0] == pytest.approx(r["x"][k])
+    assert rest["t"][0] == pytest.approx(r["t"][k])
+    assert rest["J"] == pytest.approx(r["E"][k:].sum(), rel=1e-4)
+    assert rest["T"] == pytest.approx(r["T"], abs=1e-3)
+    late = solve_from(spec, car, r["x"][k] - 0.5, 0.8 * r["v"][k], r["t"][k] + 2.0, warm,
+                      ds=2.0)
+    assert late["success"] and late["v"][0] == pytest.approx(0.8 * r["v"][k])
+    assert late["T"] <= spec.time_limit + 1e-6
+    assert late["v"][int(np.argmin(np.abs(late["x"] - 250.0)))] == 0.0
+    assert late["J"] > rest["J"]
+    with pytest.raises(CircuitSpecError, match="solve_from: x = 500"):
+        solve_from(spec, car, 500.0, 5.0, 10.0, warm)

@@ -78,3 +78,23 @@ def test_it_follows_the_plan_into_the_stop_and_out_of_it():
     assert V[rest + 1] < 20.0 < max(V[rest + 1:rest + 40])
     # no brake against the motor where the plan drives: none over the first 50 m
     assert not np.any(M[x < 50.0] > 0.0)
+
+
+def test_the_finish_guard_saves_a_light_driver_s_coast_to_the_line():
+    """The nominal plan ends in a coast to the line; a 55 kg driver slows sooner than the
+    plan's 75 kg one. With 0.1 s in hand (and no pace floor) that lap is late; the guard
+    holds the speed that still makes the line. On the nominal car it never acts."""
+    from mvm_env.params import load_car
+
+    base = {"format": "SilesiaLap"}
+    dec, plan = ObsDecoder(base), plan_for(base, solve=False)
+    light = {"format": "SilesiaLap", "car": load_car("default").replace(m_driver=55.0)}
+    kw = dict(plan=plan, margin=0.1, floor_frac=0.0)
+    late = _race(PlanTracker(dec, **kw), light)
+    assert not late["finished"] and late["dnf_reason"] == "time limit"
+    saved = _race(PlanTracker(dec, end_guard=0.05, **kw), light)
+    assert saved["finished"] and saved["time"] <= 190.9
+    assert saved["energy_Wh"] < 1.002 * late["energy_Wh"]       # a small price
+    nominal = [_race(PlanTracker(dec, plan=plan, end_guard=g), base) for g in (None, 0.1)]
+    assert (nominal[0]["energy_Wh"], nominal[0]["time"]) == (nominal[1]["energy_Wh"],
+                                                              nominal[1]["time"])

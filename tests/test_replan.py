@@ -164,6 +164,7 @@ def test_the_paper_car_learns_a_windy_day_from_its_drive():
     assert r["finished"][0]
     fit = rp.fits[0][-1]
     assert "J_rest_Wh" in fit and fit["n"] > 300
+    assert fit["rest"] == "nlp"                 # the DP's rest, polished by the NLP
     assert fit["wind_speed"] == pytest.approx(3.67, abs=1.2)
     assert abs((fit["wind_from_deg"] - 88.0 + 180.0) % 360.0 - 180.0) < 20.0
     assert fit["m_driver"] == 75.0

@@ -37,6 +37,7 @@ import argparse
 import json
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -46,7 +47,7 @@ from .circuit_spec import ISSUE_TABLE_SPECS, CircuitRace, CircuitSpecError
 from .env_race import stop_brake
 from .qs import (C_BUCK, C_C1, C_CAIR, C_CS, C_ETA, C_FNB, C_FNF, C_G, C_I12, C_J_R, C_M_TOT,
                  C_M_W, C_R, C_R_B, C_R_M, C_ROLL, C_SLIP, C_V_B, C_V_WIND, DP, WH, QSCar,
-                 course)
+                 course, rest_start)
 
 EPS_CHAIN = 0.01       # [N*m] smoothing of the chain's kink (eta driving, 1/eta driven)
 EPS_FORCE = 1.0        # [N] smoothing of max(F, 0) in the slip
@@ -152,10 +153,19 @@ class CircuitNLP:
 
     V_SCALE, I_SCALE, F_SCALE, R_SCALE = 10.0, 100.0, 100.0, 100.0
 
-    def __init__(self, spec: CircuitRace, car: QSCar | None = None, ds=1.0, v_max=None):
+    def __init__(self, spec: CircuitRace, car: QSCar | None = None, ds=1.0, v_max=None,
+                 start=None):
         ca = _ca()
         self.spec, self.car, self.ds = spec, car or QSCar.from_params(), ds
         self.cr = cr = course(spec, ds)
+        T_lim, self.t0 = spec.time_limit, 0.0
+        if start is not None:       # the rest of the race from node ks at v0, reached at t0
+            ks, v0, self.t0 = start
+            fixed = cr.fixed[ks:].copy()
+            fixed[0] = v0
+            self.cr = cr = replace(cr, x=cr.x[ks:], ds=cr.ds[ks:], fixed=fixed,
+                                   road_id=cr.road_id[ks:])
+            T_lim = spec.time_limit - self.t0
         N = self.N = len(cr.ds)
         c = self.car.c
         self.v_max = v_max or min(max(2.0 * spec.distance / spec.time_limit, 8.0), 16.0)
@@ -173,7 +183,7 @@ class CircuitNLP:
         lbg = [np.zeros(N), np.full(N, -np.inf), np.full(N, -np.inf), np.full(N, -np.inf),
                [-np.inf]]
         ubg = [np.zeros(N), np.full(N, c[C_V_B]), np.zeros(N),
-               np.full(N, CORNER_MARGIN * c[C_C1]), [spec.time_limit]]
+               np.full(N, CORNER_MARGIN * c[C_C1]), [T_lim]]
         if spec.start == "flying":
             g.append(v[0] - v[-1])
             lbg.append([0.0])
@@ -231,7 +241,7 @@ class CircuitNLP:
         return dict(status=st["return_status"], success=bool(st["success"]),
                     iterations=int(st["iter_count"]), seconds=sec, w=w, J=float(E.sum()),
                     Wh=float(E.sum() / WH), T=float(dt.sum()), x=self.cr.x, v=v, I=I, Fb=Fb,
-                    V=V, E=E, dt=dt, t=np.concatenate([[0.0], np.cumsum(dt)]),
+                    V=V, E=E, dt=dt, t=self.t0 + np.concatenate([[0.0], np.cumsum(dt)]),
                     max_resid=float(np.abs(resid).max()), max_violation=viol,
                     inf_pr=float(it["inf_pr"][-1]) if it else math.nan,
                     inf_du=float(it["inf_du"][-1]) if it else math.nan, ds=self.ds, N=self.N)
@@ -264,6 +274,20 @@ def solve_circuit(spec: CircuitRace, car: QSCar | None = None, ds=1.0, dp_grid=(
     log(f"[{spec.name}] NLP ds = {ds} m (N = {nlp.N}): {out['status']} after "
         f"{out['iterations']} iterations, {out['seconds']:.1f} s; J* = {out['Wh']:.4f} Wh, "
         f"T = {out['T']:.3f} s, inf_pr {out['inf_pr']:.1e}, inf_du {out['inf_du']:.1e}")
+    return out
+
+
+def solve_from(spec: CircuitRace, car: QSCar, x, v, t, warm, ds=2.0, tol=1e-8) -> dict:
+    """The NLP optimum of the rest of the race from a car at x [m] with speed v [m/s] at
+    time t [s] (as ``qs.DP.solve_from``: from the next node, reached at v, or from the node
+    before a stop just ahead), warm-started from ``warm`` (x, v, I: a DP's rest). Its x and t
+    are the race's; T the time at the line."""
+    ks, t0 = rest_start(course(spec, ds), x, v, t)
+    nlp = CircuitNLP(spec, car, ds, start=(ks, float(v), t0))
+    x_w = np.asarray(warm["x"], float)
+    w0 = nlp.warm_from(x_w, warm["v"], 0.5 * (x_w[1:] + x_w[:-1]), warm["I"])
+    out = nlp.solve(w0, tol=tol)
+    out["T"] = t0 + out["T"]
     return out
 
 

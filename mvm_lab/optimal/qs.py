@@ -374,6 +374,19 @@ def course(spec: CircuitRace, ds=1.0) -> Course:
     return Course(x, ds_all, grade, kappa, head, fixed, road_id, n_lap)
 
 
+def rest_start(cr: Course, x, v, t) -> tuple:
+    """(ks, t0): the node the rest of the race starts from for a car at x [m] with speed v
+    [m/s] at time t [s] (the next node, or the one before a stop just ahead, so the stop is
+    kept) and the time it is reached there at v."""
+    ks = int(np.searchsorted(cr.x, x - 1e-9))
+    if not (0.0 <= x and ks < len(cr.ds) and math.isfinite(v) and v >= 0.0):
+        raise CircuitSpecError(f"solve_from: x = {x!r} m, v = {v!r} m/s: need 0 <= x < "
+                               f"{cr.x[-2]:.1f} m and v >= 0")
+    if ks > 0 and not np.isnan(cr.fixed[ks]) and x < cr.x[ks] - 1e-6:
+        ks -= 1
+    return ks, t + (cr.x[ks] - x) / max(v, 0.5)
+
+
 # --- the DP kernels ---------------------------------------------------------------------------
 @njit(cache=True)
 def _bands(vg, dv, ds, a_min, a_max):
@@ -794,14 +807,8 @@ class DP:
         time left. Its x and t are the race's (x[0] that node, t[0] the time there)."""
         t_start = time.perf_counter()
         cr = self.course
-        ks = int(np.searchsorted(cr.x, x - 1e-9))
-        if not (0.0 <= x and ks < len(cr.ds) and math.isfinite(v) and v >= 0.0):
-            raise CircuitSpecError(f"solve_from: x = {x!r} m, v = {v!r} m/s: need 0 <= x < "
-                                   f"{cr.x[-2]:.1f} m and v >= 0")
+        ks, t0 = rest_start(cr, x, v, t)
         fixed_idx, J_end = self._ends()
-        if ks > 0 and fixed_idx[ks] >= 0 and x < cr.x[ks] - 1e-6:
-            ks -= 1                   # the next node is a stop: start before it, keep it
-        t0 = t + (cr.x[ks] - x) / max(v, 0.5)
         fixed_idx[ks] = -1                          # the car's own speed, off the grid
         mp0 = (0 if coupled else 1) if self.nm == 2 else 0
 
