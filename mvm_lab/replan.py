@@ -281,12 +281,12 @@ class ReplanDriver(BasePolicy):
         return new
 
     def _polish(self, race, car, res, d, j):
-        """The paper car's DP rest polished by the NLP on the plan's own step (its DP grid
-        costs ~0.1 % on a lap); the DP's if IPOPT does not converge."""
+        """The paper car's DP rest of a one-lap race polished by the NLP on the plan's own
+        step (its DP grid costs ~0.1 % on a lap); the DP's if IPOPT does not converge."""
         from .optimal.circuit import solve_from
         from .plan_tracker import PLAN_DS
 
-        if not self.nlp:
+        if not self.nlp or race.laps > 1:   # a race of laps: ~7000 NLP steps a re-plan
             return res
         out = solve_from(race, car, float(d["x"][j]), float(d["v"][j]), float(d["t"][j]),
                          warm={"x": res.x, "v": res.v, "I": res.I}, ds=PLAN_DS)

@@ -215,3 +215,10 @@ def test_the_nlp_rest_from_a_state_on_its_optimum_is_the_optimum_s_rest():
     assert late["J"] > rest["J"]
     with pytest.raises(CircuitSpecError, match="solve_from: x = 500"):
         solve_from(spec, car, 500.0, 5.0, 10.0, warm)
+    # the rest of a flying lap ends free, as the DP's does: no v(end) = v(start) row
+    from mvm_lab.optimal.circuit import CircuitNLP
+    fly = CircuitRace("flying section", lap_length=300.0, time_limit=300.0 / 6.5,
+                      start="flying")
+    whole, rest = CircuitNLP(fly, car, 2.0), CircuitNLP(fly, car, 2.0, start=(50, 6.0, 15.0))
+    assert len(whole.lbg) == 4 * whole.N + 2 and len(rest.lbg) == 4 * rest.N + 1
+    assert rest.lbx[0] == rest.ubx[0] == pytest.approx(6.0 / rest.V_SCALE)

@@ -184,7 +184,7 @@ class CircuitNLP:
                [-np.inf]]
         ubg = [np.zeros(N), np.full(N, c[C_V_B]), np.zeros(N),
                np.full(N, CORNER_MARGIN * c[C_C1]), [T_lim]]
-        if spec.start == "flying":
+        if spec.start == "flying" and start is None:    # the rest of a race ends free
             g.append(v[0] - v[-1])
             lbg.append([0.0])
             ubg.append([0.0])
