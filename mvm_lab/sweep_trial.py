@@ -134,8 +134,10 @@ def _env_id(fmt: str) -> str:
 def _complete_checkpoint(spec: dict, seen: dict):
     """(steps, run folder) of the newest checkpoint that is fully written, or None.
 
-    A file is taken as complete once its size held for one poll and, for a normalised run,
-    its VecNormalize statistics (written after the model) exist.
+    The newest is taken as complete once its size held for one poll and, for a normalised
+    run, its VecNormalize statistics (written after the model) exist. Any older one is
+    complete: the callback writes a checkpoint whole before it starts the next. (Waiting for
+    the newest alone never reported anything while checkpoints came as fast as the polls.)
     """
     if spec["kind"] != "rl":
         return None
@@ -151,12 +153,12 @@ def _complete_checkpoint(spec: dict, seen: dict):
     try:
         sizes = (model.stat().st_size, vecnorm.stat().st_size if vecnorm else None)
     except FileNotFoundError:
-        return None
-    stable = seen.get(model) == sizes
+        sizes = None
+    stable = sizes is not None and seen.get(model) == sizes
     seen[model] = sizes
-    if not stable or (vecnorm is None and _normalized(run)):
-        return None
-    return steps, run
+    if stable and not (vecnorm is None and _normalized(run)):
+        return steps, run
+    return (found[1][2], run) if len(found) > 1 else None
 
 
 def _normalized(run: Path) -> bool:

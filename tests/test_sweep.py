@@ -103,6 +103,32 @@ def test_matrix_and_gear_sweep_run_through_the_sweep(tmp_path, monkeypatch):
     assert res["best_i12"] == 6.0 and (tmp_path / "g" / "gear_sweep.md").exists()
 
 
+def test_the_watcher_reports_a_checkpoint_even_when_they_come_as_fast_as_its_polls(
+        tmp_path, monkeypatch):
+    """The newest checkpoint counts once its size held for a poll; an older one at once (the
+    callback writes a checkpoint whole before the next). Waiting for the newest alone never
+    reported anything while a fast machine wrote one per poll, so the worker died only after
+    its training had finished and the resume test saw a run resumed from 0."""
+    from mvm_lab.sb3_factory import env_folder_name
+
+    spec = smoke_specs(tmp_path, [0])[0]
+    run = T.run_root(spec) / "ppo" / f"{env_folder_name(T._env_id('Sprint'))}_1"
+    run.mkdir(parents=True)
+    monkeypatch.setattr(T, "_normalized", lambda run: False)     # no VecNormalize to wait for
+    seen = {}
+
+    def write(steps):
+        (run / f"rl_model_{steps}_steps.zip").write_bytes(b"x" * steps)
+
+    assert T._complete_checkpoint(spec, seen) is None                 # none yet
+    write(512)
+    assert T._complete_checkpoint(spec, seen) is None                 # newest, unseen
+    assert T._complete_checkpoint(spec, seen) == (512, run)           # held for a poll
+    for steps in (1024, 1536, 2048):                                   # one per poll
+        write(steps)
+        assert T._complete_checkpoint(spec, seen) == (steps - 512, run)
+
+
 @pytest.fixture(scope="module")
 def local_ray():
     ray = pytest.importorskip("ray")
@@ -128,9 +154,9 @@ def test_ray_gives_the_serial_scores(tmp_path, local_ray):
 
 def test_a_killed_trial_resumes_from_its_checkpoint(tmp_path, local_ray):
     marker = tmp_path / "crashed"
-    # ~25 s of training in 16 checkpoints: the worker dies at the first one it reports, well
-    # before the end even on a loaded machine (with 6 checkpoints in ~9 s, a busy CI machine
-    # once reported the first only after the training had finished)
+    # ~10-25 s of training in 16 checkpoints: the worker dies at the first one it reports,
+    # well before the end (the watcher reports one as soon as a newer one has begun; before
+    # it did, a fast run that wrote a checkpoint per poll reported its first at the end)
     spec = smoke_specs(tmp_path, [0], timesteps=8192, save_freq=512)[0]
     spec["crash_once"] = str(marker)
     (row,) = S.run_ray([spec], out=tmp_path, workers=2)
