@@ -219,6 +219,7 @@ def test_the_nlp_rest_from_a_state_on_its_optimum_is_the_optimum_s_rest():
     from mvm_lab.optimal.circuit import CircuitNLP
     fly = CircuitRace("flying section", lap_length=300.0, time_limit=300.0 / 6.5,
                       start="flying")
-    whole, rest = CircuitNLP(fly, car, 2.0), CircuitNLP(fly, car, 2.0, start=(50, 6.0, 15.0))
+    whole = CircuitNLP(fly, car, 2.0)
+    rest = CircuitNLP(fly, car, 2.0, start=(whole.cr.x[50], 6.0, 15.0))
     assert len(whole.lbg) == 4 * whole.N + 2 and len(rest.lbg) == 4 * rest.N + 1
     assert rest.lbx[0] == rest.ubx[0] == pytest.approx(6.0 / rest.V_SCALE)

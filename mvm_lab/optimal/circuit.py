@@ -149,7 +149,8 @@ def step_params(car: QSCar, cr) -> np.ndarray:
 
 
 class CircuitNLP:
-    """The NLP of one race on one grid (see the module docstring)."""
+    """The NLP of one race on one grid (see the module docstring); start: (x, v, t) of a car,
+    for the rest of the race from there (``qs.rest_start``; x, t and T are the race's)."""
 
     V_SCALE, I_SCALE, F_SCALE, R_SCALE = 10.0, 100.0, 100.0, 100.0
 
@@ -159,8 +160,9 @@ class CircuitNLP:
         self.spec, self.car, self.ds = spec, car or QSCar.from_params(), ds
         self.cr = cr = course(spec, ds)
         T_lim, self.t0 = spec.time_limit, 0.0
-        if start is not None:       # the rest of the race from node ks at v0, reached at t0
-            ks, v0, self.t0 = start
+        if start is not None:       # the rest of the race from a car at x, v, t
+            x0, v0, t = start
+            ks, self.t0 = rest_start(cr, x0, v0, t)
             fixed = cr.fixed[ks:].copy()
             fixed[0] = v0
             self.cr = cr = replace(cr, x=cr.x[ks:], ds=cr.ds[ks:], fixed=fixed,
@@ -240,7 +242,8 @@ class CircuitNLP:
         it = st.get("iterations", {})
         return dict(status=st["return_status"], success=bool(st["success"]),
                     iterations=int(st["iter_count"]), seconds=sec, w=w, J=float(E.sum()),
-                    Wh=float(E.sum() / WH), T=float(dt.sum()), x=self.cr.x, v=v, I=I, Fb=Fb,
+                    Wh=float(E.sum() / WH), T=self.t0 + float(dt.sum()), x=self.cr.x, v=v,
+                    I=I, Fb=Fb,
                     V=V, E=E, dt=dt, t=self.t0 + np.concatenate([[0.0], np.cumsum(dt)]),
                     max_resid=float(np.abs(resid).max()), max_violation=viol,
                     inf_pr=float(it["inf_pr"][-1]) if it else math.nan,
@@ -282,13 +285,10 @@ def solve_from(spec: CircuitRace, car: QSCar, x, v, t, warm, ds=2.0, tol=1e-8) -
     time t [s] (as ``qs.DP.solve_from``: from the next node, reached at v, or from the node
     before a stop just ahead), warm-started from ``warm`` (x, v, I: a DP's rest). Its x and t
     are the race's; T the time at the line."""
-    ks, t0 = rest_start(course(spec, ds), x, v, t)
-    nlp = CircuitNLP(spec, car, ds, start=(ks, float(v), t0))
+    nlp = CircuitNLP(spec, car, ds, start=(x, float(v), t))
     x_w = np.asarray(warm["x"], float)
     w0 = nlp.warm_from(x_w, warm["v"], 0.5 * (x_w[1:] + x_w[:-1]), warm["I"])
-    out = nlp.solve(w0, tol=tol)
-    out["T"] = t0 + out["T"]
-    return out
+    return nlp.solve(w0, tol=tol)
 
 
 def refine(spec, car=None, ds_list=(2.0, 1.0, 0.5), log=print) -> list:

@@ -333,6 +333,7 @@ def course(spec: CircuitRace, ds=1.0) -> Course:
     lap_nodes = np.concatenate([[0.0], np.cumsum(dsk)])
     lap_nodes[-1] = L                              # one lap, 0..L
     n_lap = len(lap_nodes) - 1
+    sub = (np.arange(8) + 0.5) / 8                  # each step's road: 8 midpoint samples
     x = np.concatenate([lap_nodes[:-1] + k * L for k in range(spec.laps)] + [[spec.distance]])
     track = _road(spec)
     if track is None:
@@ -346,7 +347,6 @@ def course(spec: CircuitRace, ds=1.0) -> Course:
         z1 = np.asarray(track.at(u1)[0])
         # z(u) is the exact integral of the grade; across the lap line the lap closes
         grade = (z1 - z0) / dsk
-        sub = (np.arange(8) + 0.5) / 8
         uu = u0[:, None] + dsk[:, None] * sub[None, :]
         k2 = np.asarray(track.at(uu.ravel())[2]).reshape(uu.shape) ** 2
         kappa = np.sqrt(k2.mean(axis=1))
@@ -359,7 +359,6 @@ def course(spec: CircuitRace, ds=1.0) -> Course:
     if spec.gust_head:
         # a head wind known along the race: every step is its own road sample
         gx, gw = (np.asarray(a, float) for a in spec.gust_head)
-        sub = (np.arange(8) + 0.5) / 8
         extra = np.interp(x[:-1, None] + ds_all[:, None] * sub[None, :], gx, gw).mean(axis=1)
         grade, kappa, head = grade[road_id], kappa[road_id], head[road_id] + extra
         n_lap = len(ds_all)
