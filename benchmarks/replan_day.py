@@ -36,9 +36,8 @@ def main(argv=None):
     ap.add_argument("--format", default="SilesiaLap")
     ap.add_argument("--seeds", default="1000000-1000019")
     ap.add_argument("--paper", action="store_true", help="the paper's car (no freewheel)")
-    ap.add_argument("--mass", action=argparse.BooleanOptionalAction, default=None,
-                    help="fit the driver's mass (default: the freewheel car does, the paper's "
-                         "car keeps the nominal)")
+    ap.add_argument("--mass", action=argparse.BooleanOptionalAction, default=True,
+                    help="fit the driver's mass (default), or keep the nominal (--no-mass)")
     ap.add_argument("--grid", help="the re-plan's DP grid dv,ds [m/s, m] (default: the "
                                    "driver's, per car)")
     ap.add_argument("--gusts", action="store_true",

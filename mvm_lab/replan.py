@@ -62,6 +62,11 @@ SIGMA_A, T_CORR = 0.015, 5.0
 #: and chain drag), or a drive at the torque of the measured current
 GLIDE, COAST, DRIVE = 0, 1, 2
 I_MIN = 2.0            # [A] a drive sample's current at both ends of its period
+#: [m/s] a drive sample's least speed: below it a launch's current still follows the driver's
+#: voltage steps (and the tyre its launch slip), and the quasi-steady torque of the period's
+#: end currents misses the car's acceleration by 5-25 % (a few samples, but a launch's, so
+#: they pulled the fitted mass 3-5 kg low on a calm day)
+V_MIN_DRIVE = 3.0
 SAMPLE_KEYS = ("s", "v", "a", "grade", "kappa", "kind", "M_em", "omega")
 REPLAN_MARGIN = 0.3    # [s] the paper car's re-planned tracker finishes this early
 END_GUARD = 0.1        # [s] and its finish guard (plan_tracker.PlanTracker end_guard)
@@ -143,7 +148,7 @@ def fit_day(samples: dict, params, track, fit_mass=True, dt=None) -> dict:
 class ReplanDriver(BasePolicy):
     """The nominal schedule, re-planned at each of ``replan_at`` (module docstring)."""
 
-    def __init__(self, decoder: ObsDecoder, replan_at=None, fit_mass=None, name="replan",
+    def __init__(self, decoder: ObsDecoder, replan_at=None, fit_mass=True, name="replan",
                  log=None, dp_grid=None, nlp=True, margin=REPLAN_MARGIN,
                  end_guard=END_GUARD):
         from .optimal.env_race import race_from_env
@@ -152,8 +157,7 @@ class ReplanDriver(BasePolicy):
         if decoder.course is None:
             raise ValueError(f"ReplanDriver: {decoder.format!r} is not a circuit format")
         self.freewheel = bool(decoder.params.powertrain.freewheel)
-        # the paper car's drive samples cannot tell the mass from the drag: keep the nominal
-        self.fit_mass = self.freewheel if fit_mass is None else bool(fit_mass)
+        self.fit_mass = bool(fit_mass)
         self.dp_grid = tuple(dp_grid or (DP_GRID if self.freewheel else DP_GRID_PAPER))
         self.dec, self.name, self.log, self.nlp = decoder, name, log, bool(nlp)
         self.margin, self.end_guard = float(margin), end_guard
@@ -238,7 +242,8 @@ class ReplanDriver(BasePolicy):
             return
         x0, v0, a_prev, g0, k0, s0, I0, om0 = p
         kind = self._kind(a_prev, I0, d["I"][j], d["coupled"][j])
-        if kind is None or min(v0, d["v"][j]) <= 2.0 or \
+        v_min = V_MIN_DRIVE if kind == DRIVE else 2.0
+        if kind is None or min(v0, d["v"][j]) <= v_min or \
                 max(abs(k0), abs(d["kappa_0m"][j])) >= 0.02:
             return
         sm = row["samples"]

@@ -13,7 +13,7 @@ from mvm_lab.baselines import get_baseline
 from mvm_lab.optimal.qs import C_I12, C_R, QSCar, coast_accel, drive, drive_accel
 from mvm_lab.plan_tracker import PlanTracker
 from mvm_lab.policy import ObsDecoder
-from mvm_lab.replan import DRIVE, ReplanDriver, fit_day
+from mvm_lab.replan import DRIVE, V_MIN_DRIVE, ReplanDriver, fit_day
 from mvm_lab.rollout import rollout
 
 
@@ -159,7 +159,7 @@ def test_the_paper_car_learns_a_windy_day_from_its_drive():
     on what the current said, and the race still finishes."""
     dec = ObsDecoder({"format": "SilesiaLap"})
     rp = ReplanDriver(dec, replan_at=(800.0,))
-    assert not rp.freewheel and not rp.fit_mass
+    assert not rp.freewheel and rp.fit_mass
     r = rollout(rp, {"format": "SilesiaLap", "randomize": True}, seeds=[1000003])["race"]
     assert r["finished"][0]
     fit = rp.fits[0][-1]
@@ -167,5 +167,19 @@ def test_the_paper_car_learns_a_windy_day_from_its_drive():
     assert fit["rest"] == "nlp"                 # the DP's rest, polished by the NLP
     assert fit["wind_speed"] == pytest.approx(3.67, abs=1.2)
     assert abs((fit["wind_from_deg"] - 88.0 + 180.0) % 360.0 - 180.0) < 20.0
-    assert fit["m_driver"] == 75.0
+    assert fit["m_driver"] == pytest.approx(79.15, abs=6.0)   # fitted from the drive
     np.testing.assert_allclose(ReplanDriver(dec).replan_at, [150.0, 400.0, 800.0])
+
+
+def test_a_calm_day_s_drive_fits_the_driver_mass_without_the_launch_bias():
+    """An 85 kg driver on a calm SilesiaStop, the mass fitted from the drive: within 1.5 kg.
+    With the launch's drive samples below V_MIN_DRIVE (their current still following the
+    voltage steps) the same fit landed 4.3 kg low (80.7 kg)."""
+    cfg = {"format": "SilesiaStop", "car": load_car("default").replace(m_driver=85.0)}
+    rp = ReplanDriver(ObsDecoder({"format": "SilesiaStop"}), fit_mass=True,
+                      replan_at=(1300.0,), nlp=False)
+    assert rollout(rp, cfg, seeds=[0])["race"]["finished"][0]
+    sm = rp._rows[0]["samples"]
+    drive_v = np.asarray(sm["v"])[np.asarray(sm["kind"]) == DRIVE]
+    assert drive_v.size > 1000 and drive_v.min() > V_MIN_DRIVE
+    assert rp.fits[0][-1]["m_driver"] == pytest.approx(85.0, abs=1.5)

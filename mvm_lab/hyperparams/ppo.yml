@@ -51,23 +51,26 @@ mvm_env/Eco-v3:
   n_steps: 256
   gamma: 0.9995
 
-# Circuits: gamma 0.9995 (1909-step laps), 16 envs x 256 steps = 4096 per update; 1e5 steps
-# ~ 25 updates, about 10 min on 2 cores. The residual brake channel: the circuit bases return
-# a1 = 0 when they do not brake, InitialAction starts the correction at -1 (x 0.02: no brake).
-mvm_env/SilesiaLap-v3:
+# Circuits: trained as the ARS learner is (ars.yml): random conditions, residual on the race
+# plan followed closed loop (plan_tracker), voltage only (the circuit bases return a1 = 0 when
+# they do not brake; brake scale 0). No PairedConditions: its end-of-episode subtraction of
+# the base's return suits ARS's undiscounted episode returns; PPO's critic is its baseline.
+# gamma 0.9995 (1909-step laps), 16 envs x 256 steps = 4096 per update; 1e5 steps ~ 25 updates.
+mvm_env/SilesiaLap-v3: &ppo_circuit
   <<: *ppo_default
+  env_kwargs:
+    config: {randomize: true}
+  env_wrapper:
+    - mvm_lab.residual.ResidualWrapper: {base: plan_tracker, scale: [0.2, 0.0]}
   n_timesteps: !!float 1e5
   n_steps: 256
   gamma: 0.9995
 
 mvm_env/SilesiaStop-v3:
-  <<: *ppo_default
-  n_timesteps: !!float 1e5
-  n_steps: 256
-  gamma: 0.9995
+  <<: *ppo_circuit
 
 mvm_env/SilesiaRace-v3:   # 21000-step race
-  <<: *ppo_default
+  <<: *ppo_circuit
   n_timesteps: !!float 2e6
   n_steps: 1024
   gamma: 0.99995
