@@ -31,7 +31,8 @@ file, which a team has. ``ReplanDriver``:
    then on follows that schedule (its clock, the pace floor and the stop as before). A car
    too late for any schedule keeps the one it has, whose pace floor drives it home. The
    paper car's rest is polished by the NLP (``optimal.circuit.solve_from``) and followed by
-   a plan tracker with ``REPLAN_MARGIN`` in hand and the finish guard ``END_GUARD``.
+   a plan tracker with ``REPLAN_MARGIN`` in hand and the finish guard ``END_GUARD``; its
+   samples are coasts and drives, the drives above ``V_MIN_DRIVE``.
 
 A re-plan from the start instead would put the car behind or ahead of the new schedule's
 clock, and that catch-up costs more than knowing the day saves (docs/circuit_metrics.md
@@ -62,6 +63,7 @@ SIGMA_A, T_CORR = 0.015, 5.0
 #: and chain drag), or a drive at the torque of the measured current
 GLIDE, COAST, DRIVE = 0, 1, 2
 I_MIN = 2.0            # [A] a drive sample's current at both ends of its period
+V_MIN = 2.0            # [m/s] a sample's least speed
 #: [m/s] a drive sample's least speed: below it a launch's current still follows the driver's
 #: voltage steps (and the tyre its launch slip), and the quasi-steady torque of the period's
 #: end currents misses the car's acceleration by 5-25 % (a few samples, but a launch's, so
@@ -157,7 +159,7 @@ class ReplanDriver(BasePolicy):
         if decoder.course is None:
             raise ValueError(f"ReplanDriver: {decoder.format!r} is not a circuit format")
         self.freewheel = bool(decoder.params.powertrain.freewheel)
-        self.fit_mass = bool(fit_mass)
+        self.fit_mass = True if fit_mass is None else bool(fit_mass)
         self.dp_grid = tuple(dp_grid or (DP_GRID if self.freewheel else DP_GRID_PAPER))
         self.dec, self.name, self.log, self.nlp = decoder, name, log, bool(nlp)
         self.margin, self.end_guard = float(margin), end_guard
@@ -242,7 +244,7 @@ class ReplanDriver(BasePolicy):
             return
         x0, v0, a_prev, g0, k0, s0, I0, om0 = p
         kind = self._kind(a_prev, I0, d["I"][j], d["coupled"][j])
-        v_min = V_MIN_DRIVE if kind == DRIVE else 2.0
+        v_min = V_MIN_DRIVE if kind == DRIVE else V_MIN
         if kind is None or min(v0, d["v"][j]) <= v_min or \
                 max(abs(k0), abs(d["kappa_0m"][j])) >= 0.02:
             return

@@ -21,7 +21,9 @@ a1 = -1, so a brake correction below 1 never brakes there (braking never pays in
 circuit bases (``mvm_lab.circuit_baselines``: adaptive_cruise, launch_cruise, pulse_glide,
 constant with a stop) return a1 = 0 when they do not brake: the same car, but any positive
 brake correction brakes (into a corner, into the stop zone) and a negative one does
-nothing. PPO's InitialAction bias -1 (x scale 0.02: a1 = -0.02) starts it at no brake.
+nothing. So the circuit entries of the hyperparameter files correct the voltage only
+(scale [0.2, 0.0]); on the straight formats PPO's InitialAction bias -1 (x scale 0.02:
+a1 = -0.02) starts it at no brake.
 """
 
 from __future__ import annotations

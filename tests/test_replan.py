@@ -167,7 +167,8 @@ def test_the_paper_car_learns_a_windy_day_from_its_drive():
     assert fit["rest"] == "nlp"                 # the DP's rest, polished by the NLP
     assert fit["wind_speed"] == pytest.approx(3.67, abs=1.2)
     assert abs((fit["wind_from_deg"] - 88.0 + 180.0) % 360.0 - 180.0) < 20.0
-    assert fit["m_driver"] == pytest.approx(79.15, abs=6.0)   # fitted from the drive
+    # the mass is fitted (true 79.15 kg); on this windy lap it trades against the wind
+    assert fit["m_driver"] != 75.0 and fit["m_driver"] == pytest.approx(79.15, abs=6.0)
     np.testing.assert_allclose(ReplanDriver(dec).replan_at, [150.0, 400.0, 800.0])
 
 

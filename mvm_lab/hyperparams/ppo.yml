@@ -4,7 +4,7 @@
 #
 # Residual RL (mvm_lab.residual.ResidualWrapper, an env_wrapper): the agent learns a
 # correction of at most 0.2 action units of voltage (5 V) and 0.02 of brake on top of the
-# format's strong tuned baseline. The InitialAction callback starts it at no voltage
+# format's strong tuned baseline (the circuits: below). The InitialAction callback starts it at no voltage
 # correction and the brake correction at -1 (weights zeroed: exactly that for every
 # observation), so the car drives exactly the base. Exploration noise std 0.01
 # (log_std_init -4.6; 0.05 V): noise costs in proportion to its size, since the optimum
