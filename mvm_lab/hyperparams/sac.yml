@@ -42,3 +42,18 @@ mvm_env/EnergyBudget-v3:
 mvm_env/Eco-v3:
   <<: *sac_default
   gamma: 0.9995
+
+# Circuits: trained as the PPO and ARS learners are (ppo.yml, ars.yml): random conditions,
+# residual on the race plan followed closed loop (plan_tracker), voltage only, no
+# PairedConditions. gamma 0.9995 (1909-step laps); 8 envs x 7500 vector steps = 6e4 steps
+# (31 laps), one gradient step per vector step.
+mvm_env/SilesiaLap-v3: &sac_circuit
+  <<: *sac_default
+  env_kwargs:
+    config: {randomize: true}
+  env_wrapper:
+    - mvm_lab.residual.ResidualWrapper: {base: plan_tracker, scale: [0.2, 0.0]}
+  gamma: 0.9995
+
+mvm_env/SilesiaStop-v3:
+  <<: *sac_circuit
