@@ -4,6 +4,7 @@ seeds, for the freewheel car (default) or the paper's car (``--paper``).
     python benchmarks/replan_day.py [--format SilesiaLap] [--seeds 1000000-1000019] [--paper]
         [--mass | --no-mass] [--replan-at 150,250,400,600,800,1000] [--oracle] [--no-tracker]
         [--gusts] [--grid 0.025,4] [--margin 0.3] [--end-guard 0.1 | --no-end-guard] [--no-nlp]
+    python benchmarks/replan_day.py --paper --track lusail_international --seeds 1000000-1000003
 
 --oracle: re-plan at the same points on the episode's true car and steady wind instead of the
 fitted ones (what the identification could at best give). --gusts: judge against the
@@ -11,7 +12,9 @@ per-episode optimum that also knows the gusts (docs/circuit_metrics.md section 2
 --end-guard, --no-nlp: the paper car's time in hand, its finish guard, and following the DP's
 rest unpolished (docs/circuit_metrics.md section 6). Per seed:
 the last fitted day (driver mass, rolling scale, wind) beside the episode's true one, and each
-driver's (J - J*_c) / J*_c; the means over the finishers.
+driver's (J - J*_c) / J*_c; the means over the finishers. --track (a builtin name or a track
+file; --stop-zone a,b for SilesiaStop there): another circuit, which has no cached per-episode
+optima, so each driver's energy is given against the plan tracker's on the same seed.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ DAY = ("m_driver", "roll_scale", "wind_speed", "wind_from_deg")
 
 def main(argv=None):
     from mvm_env.params import load_car
-    from mvm_lab.optimal.episode import episode_optimum, parse_seeds
+    from mvm_lab.optimal.episode import episode_optimum, parse_seeds, read_episode
     from mvm_lab.plan_tracker import PlanTracker, freewheel_tracker
     from mvm_lab.policy import ObsDecoder
     from mvm_lab.replan import ReplanDriver
@@ -52,22 +55,37 @@ def main(argv=None):
                     help="the paper car: follow the DP's rest, not polished by the NLP")
     ap.add_argument("--oracle", action="store_true", help="re-plan on the true day")
     ap.add_argument("--no-tracker", action="store_true", help="leave out the plan tracker")
+    ap.add_argument("--track", help="another circuit: judged against the plan tracker")
+    ap.add_argument("--stop-zone", help="start,end [m into the lap] with --track")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args(argv)
     seeds = parse_seeds(a.seeds)
     car = load_car("default" if a.paper else "freewheel")
-    cfg = {"format": a.format, "car": car, "randomize": True}
-    opts = [episode_optimum(a.format, s, params=car, solve=False, gusts=a.gusts)
-            for s in seeds]
-    J = np.array([o["J_star_Wh"] for o in opts])
-    known = [o["known"] for o in opts]              # the episode's true car and steady wind
+    race = {}
+    if a.track:
+        race["track"] = a.track
+        if a.stop_zone:
+            race["stop_zone"] = tuple(float(q) for q in a.stop_zone.split(","))
+    elif a.stop_zone:
+        raise SystemExit("--stop-zone: only with --track")
+    if a.track and (a.oracle or a.gusts or a.no_tracker):
+        raise SystemExit("--track: no per-episode optima there, so no --oracle, --gusts or "
+                         "--no-tracker")
+    cfg = {"format": a.format, "car": car, "randomize": True, **race}
+    if a.track:
+        J, known = None, [read_episode(cfg, s, params=car)["known"] for s in seeds]
+    else:
+        opts = [episode_optimum(a.format, s, params=car, solve=False, gusts=a.gusts)
+                for s in seeds]
+        J = np.array([o["J_star_Wh"] for o in opts])
+        known = [o["known"] for o in opts]          # the episode's true car and steady wind
     at = tuple(float(x) for x in a.replan_at.split(",")) if a.replan_at else None
 
     class Oracle(ReplanDriver):
         def day(self, row, j):
             return {q: known[j][q] for q in DAY}
 
-    dec = ObsDecoder({"format": a.format, "car": car})
+    dec = ObsDecoder({"format": a.format, "car": car, **race})
     grid = tuple(float(q) for q in a.grid.split(",")) if a.grid else None
     kw = {k: q for k, q in (("margin", a.margin), ("end_guard", a.end_guard)) if q is not None}
     if a.no_end_guard:
@@ -77,12 +95,16 @@ def main(argv=None):
     out = {}
     tracker = PlanTracker(dec) if a.paper else freewheel_tracker(dec)
     drivers = [("replan", rp)] + ([] if a.no_tracker else [("plan_tracker", tracker)])
-    for name, pol in drivers:
-        r = rollout(pol, cfg, seeds=seeds)["race"]
+    races = {name: rollout(pol, cfg, seeds=seeds)["race"] for name, pol in drivers}
+    if a.track:      # the reference: the plan tracker where it finished
+        r = races["plan_tracker"]
+        J = np.where(np.asarray(r["finished"], bool), np.asarray(r["energy_Wh"], float), np.nan)
+    ref = "J_plan_tracker" if a.track else "J*_c"
+    for name, r in races.items():
         fin = np.asarray(r["finished"], bool)
         over = np.where(fin, np.asarray(r["energy_Wh"], float) / J - 1.0, np.nan)
         out[name] = over
-        print(f"{name}: finished {fin.sum()}/{len(seeds)}, mean (J - J*_c) / J*_c of the "
+        print(f"{name}: finished {fin.sum()}/{len(seeds)}, mean (J - {ref}) / {ref} of the "
               f"finishers {100 * np.nanmean(over):+.2f} %")
     rows = []
     for j, s in enumerate(seeds):
