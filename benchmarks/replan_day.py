@@ -27,9 +27,19 @@ import numpy as np
 DAY = ("m_driver", "roll_scale", "wind_speed", "wind_from_deg")
 
 
+def cached_optimum(fmt, seed, car, gusts):
+    """The cached per-episode optimum, solved with its replay or (the race's) without."""
+    from mvm_lab.optimal.episode import episode_optimum
+
+    try:
+        return episode_optimum(fmt, seed, params=car, solve=False, gusts=gusts)
+    except FileNotFoundError:
+        return episode_optimum(fmt, seed, params=car, solve=False, gusts=gusts, replay=False)
+
+
 def main(argv=None):
     from mvm_env.params import load_car
-    from mvm_lab.optimal.episode import episode_optimum, parse_seeds, read_episode
+    from mvm_lab.optimal.episode import parse_seeds, read_episode
     from mvm_lab.plan_tracker import PlanTracker, freewheel_tracker
     from mvm_lab.policy import ObsDecoder
     from mvm_lab.replan import ReplanDriver
@@ -75,8 +85,7 @@ def main(argv=None):
     if a.track:
         J, known = None, [read_episode(cfg, s, params=car)["known"] for s in seeds]
     else:
-        opts = [episode_optimum(a.format, s, params=car, solve=False, gusts=a.gusts)
-                for s in seeds]
+        opts = [cached_optimum(a.format, s, car, a.gusts) for s in seeds]
         J = np.array([o["J_star_Wh"] for o in opts])
         known = [o["known"] for o in opts]          # the episode's true car and steady wind
     at = tuple(float(x) for x in a.replan_at.split(",")) if a.replan_at else None
