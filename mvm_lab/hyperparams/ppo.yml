@@ -4,9 +4,9 @@
 #
 # Residual RL (mvm_lab.residual.ResidualWrapper, an env_wrapper): the agent learns a
 # correction of at most 0.2 action units of voltage (5 V) and 0.02 of brake on top of the
-# format's strong tuned baseline (the circuits: below). The InitialAction callback starts it at no voltage
-# correction and the brake correction at -1 (weights zeroed: exactly that for every
-# observation), so the car drives exactly the base. Exploration noise std 0.01
+# format's strong tuned baseline (the circuits: below). The InitialAction callback starts it
+# at no voltage correction and the brake correction at -1 (weights zeroed: exactly that for
+# every observation), so the car drives exactly the base. Exploration noise std 0.01
 # (log_std_init -4.6; 0.05 V): noise costs in proportion to its size, since the optimum
 # drives at full voltage, on the bound, most of the race (benchmarks/rl_sensitivity.py).
 # gamma ~ 1 - 1/(race steps): 0.99 would discount the finish bonus of a 600-1440-step race

@@ -243,8 +243,8 @@ class CircuitNLP:
         return dict(status=st["return_status"], success=bool(st["success"]),
                     iterations=int(st["iter_count"]), seconds=sec, w=w, J=float(E.sum()),
                     Wh=float(E.sum() / WH), T=self.t0 + float(dt.sum()), x=self.cr.x, v=v,
-                    I=I, Fb=Fb,
-                    V=V, E=E, dt=dt, t=self.t0 + np.concatenate([[0.0], np.cumsum(dt)]),
+                    I=I, Fb=Fb, V=V, E=E, dt=dt,
+                    t=self.t0 + np.concatenate([[0.0], np.cumsum(dt)]),
                     max_resid=float(np.abs(resid).max()), max_violation=viol,
                     inf_pr=float(it["inf_pr"][-1]) if it else math.nan,
                     inf_du=float(it["inf_du"][-1]) if it else math.nan, ds=self.ds, N=self.N)
