@@ -3,12 +3,14 @@ seeds, for the freewheel car (default) or the paper's car (``--paper``).
 
     python benchmarks/replan_day.py [--format SilesiaLap] [--seeds 1000000-1000019] [--paper]
         [--mass | --no-mass] [--replan-at 150,250,400,600,800,1000] [--oracle] [--no-tracker]
-        [--gusts] [--grid 0.025,4] [--margin 0.3] [--end-guard 0.1 | --no-end-guard] [--no-nlp]
+        [--gusts] [--replayed] [--grid 0.025,4] [--margin 0.3] [--end-guard 0.1 | --no-end-guard]
+        [--no-nlp]
     python benchmarks/replan_day.py --paper --track lusail_international --seeds 1000000-1000003
 
 --oracle: re-plan at the same points on the episode's true car and steady wind instead of the
 fitted ones (what the identification could at best give). --gusts: judge against the
-per-episode optimum that also knows the gusts (docs/circuit_metrics.md section 2). --margin,
+per-episode optimum that also knows the gusts (docs/circuit_metrics.md section 2); --replayed:
+against the lower of J* and the energy its schedule spends in the full car. --margin,
 --end-guard, --no-nlp: the paper car's time in hand, its finish guard, and following the DP's
 rest unpolished (docs/circuit_metrics.md section 6). Per seed:
 the last fitted day (driver mass, rolling scale, wind) beside the episode's true one, and each
@@ -27,19 +29,22 @@ import numpy as np
 DAY = ("m_driver", "roll_scale", "wind_speed", "wind_from_deg")
 
 
-def cached_optimum(fmt, seed, car, gusts):
-    """The cached per-episode optimum, solved with its replay or (the race's) without."""
+def cached_optimum(fmt, seed, car, gusts, replayed=False):
+    """The cached per-episode optimum, solved with its replay or (unless replayed) without."""
     from mvm_lab.optimal.episode import episode_optimum
 
     try:
         return episode_optimum(fmt, seed, params=car, solve=False, gusts=gusts)
     except FileNotFoundError:
+        if replayed:
+            raise
         return episode_optimum(fmt, seed, params=car, solve=False, gusts=gusts, replay=False)
 
 
 def main(argv=None):
     from mvm_env.params import load_car
-    from mvm_lab.optimal.episode import parse_seeds, read_episode
+    from mvm_lab.circuit_eval import summarize
+    from mvm_lab.optimal.episode import parse_seeds, read_episode, reference_Wh
     from mvm_lab.plan_tracker import PlanTracker, freewheel_tracker
     from mvm_lab.policy import ObsDecoder
     from mvm_lab.replan import ReplanDriver
@@ -55,6 +60,9 @@ def main(argv=None):
                                    "driver's, per car)")
     ap.add_argument("--gusts", action="store_true",
                     help="judge against the optimum that also knows the gusts")
+    ap.add_argument("--replayed", action="store_true",
+                    help="judge against the lower of J* and its schedule's energy in the full "
+                         "car (circuit_eval's steady-replayed / gusts-replayed)")
     ap.add_argument("--replan-at", help="comma-separated distances [m] (default: the driver's)")
     ap.add_argument("--margin", type=float, help="the paper car's time in hand [s] (default: "
                                                   "the driver's)")
@@ -78,15 +86,15 @@ def main(argv=None):
             race["stop_zone"] = tuple(float(q) for q in a.stop_zone.split(","))
     elif a.stop_zone:
         raise SystemExit("--stop-zone: only with --track")
-    if a.track and (a.oracle or a.gusts or a.no_tracker):
-        raise SystemExit("--track: no per-episode optima there, so no --oracle, --gusts or "
-                         "--no-tracker")
+    if a.track and (a.oracle or a.gusts or a.replayed or a.no_tracker):
+        raise SystemExit("--track: no per-episode optima there, so no --oracle, --gusts, "
+                         "--replayed or --no-tracker")
     cfg = {"format": a.format, "car": car, "randomize": True, **race}
     if a.track:
         J, known = None, [read_episode(cfg, s, params=car)["known"] for s in seeds]
     else:
-        opts = [cached_optimum(a.format, s, car, a.gusts) for s in seeds]
-        J = np.array([o["J_star_Wh"] for o in opts])
+        opts = [cached_optimum(a.format, s, car, a.gusts, a.replayed) for s in seeds]
+        J = np.array([reference_Wh(o, a.replayed) for o in opts])
         known = [o["known"] for o in opts]          # the episode's true car and steady wind
     at = tuple(float(x) for x in a.replan_at.split(",")) if a.replan_at else None
 
@@ -113,13 +121,18 @@ def main(argv=None):
         fin = np.asarray(r["finished"], bool)
         over = np.where(fin, np.asarray(r["energy_Wh"], float) / J - 1.0, np.nan)
         out[name] = over
+        g = summarize(np.abs(over))
         print(f"{name}: finished {fin.sum()}/{len(seeds)}, mean (J - {ref}) / {ref} of the "
-              f"finishers {100 * np.nanmean(over):+.2f} %")
+              f"finishers {100 * np.nanmean(over):+.2f} %, mean |.| {100 * g['mean']:.3f} % "
+              f"[{100 * g['mean_ci'][0]:.3f}, {100 * g['mean_ci'][1]:.3f}]")
     rows = []
     for j, s in enumerate(seeds):
         rows.append({"seed": s, "true": {q: known[j][q] for q in DAY},
                      "fit": (rp.fits.get(j) or [{}])[-1],
-                     **{name: float(out[name][j]) for name in out}})
+                     **{name: float(out[name][j]) for name in out},
+                     "J_ref_Wh": float(J[j]) if J is not None else None,
+                     "energy_Wh": {name: float(r["energy_Wh"][j]) for name, r in races.items()},
+                     "finished": {name: bool(r["finished"][j]) for name, r in races.items()}})
     for r in rows:
         print(r["seed"], "true", {q: round(v, 2) for q, v in r["true"].items()}, "fit",
               {q: round(v, 2) for q, v in r["fit"].items() if q in r["true"]},

@@ -4,7 +4,9 @@
 Per episode (a condition seed: car, wind and gusts; ``mvm_lab.optimal.episode``):
 
 * J*_c  the per-episode optimum's energy [Wh] (the car and the steady wind known in advance;
-  ``--reference gusts``: the gusts too, so a lucky or unlucky day is not counted as a gap);
+  ``--reference gusts``: the gusts too, so a lucky or unlucky day is not counted as a gap;
+  ``steady-replayed``, ``gusts-replayed``: the lower of that J* and the energy its schedule
+  spends in the full car, which the reduced model misjudges by up to 0.2 %);
 * J     the policy's battery energy at the line [Wh], if it finished (else a DNF);
 * G_c = |J*_c - J| / |J*_c|                       energy overspent (``gap_c``);
 * NS_c = (J_ac - J) / (J_ac - J*_c)               0: the adaptive cruise, 1: the optimum
@@ -41,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from .evaluation import _json_default, bootstrap_ci, iqm
-from .optimal.episode import HELD_OUT_START, episode_optimum, parse_seeds
+from .optimal.episode import HELD_OUT_START, episode_optimum, parse_seeds, reference_Wh
 from .policy import BasePolicy, FunctionPolicy, ObsDecoder, SchedulePolicy
 
 MIN_HEADROOM = 0.02                      # NS_c only where (J_ac - J*_c) / J*_c >= this
@@ -51,7 +53,12 @@ PLAN = "plan_tracker"                    # the nominal optimum's speed profile, 
 DEFAULT_RIVALS = CIRCUIT_BASELINES + (OPEN_LOOP, PLAN)
 #: the per-episode optimum judged against: what it knows in advance
 REFERENCES = {"steady": "(knows the car and the steady wind)",
-              "gusts": "(knows the car, the steady wind and the gusts)"}
+              "gusts": "(knows the car, the steady wind and the gusts)",
+              "steady-replayed": "(knows the car and the steady wind; the lower of J* and its "
+                                 "schedule's energy in the full car)",
+              "gusts-replayed": "(knows the gusts too; the lower of J* and its schedule's "
+                                "energy in the full car, in the episode)"}
+REPLAYED = "-replayed"
 
 
 # --- metrics -----------------------------------------------------------------------------------
@@ -171,7 +178,9 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
     t0 = time.perf_counter()
     okw = dict(optimum_kw or {})
     opts = {r: [episode_optimum(fmt, s, config, params=params, solve=solve_missing, log=log,
-                                gusts=r == "gusts", **okw) for s in seeds] for r in refs}
+                                **{**okw, "gusts": r.startswith("gusts"),
+                                   **({"replay": True} if r.endswith(REPLAYED) else {})})
+                for s in seeds] for r in refs}
     names, pols, notes = [], [], {}
     want = list(policies) + [r for r in rivals if r not in policies]
     if "adaptive_cruise" not in want:
@@ -198,7 +207,8 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
     if "adaptive_cruise" not in results:
         raise ValueError(f"{fmt}: no adaptive_cruise baseline ({notes.get('adaptive_cruise')})"
                          "; NS_c needs it")
-    J_star = {r: np.array([o["J_star_Wh"] for o in opts[r]]) for r in refs}
+    J_star = {r: np.array([reference_Wh(o, r.endswith(REPLAYED)) for o in opts[r]])
+              for r in refs}
     judged, per_ep = {}, {}
     for r in refs:
         judged[r], per_ep[r] = _judge(results, J_star[r], min_headroom, n_boot, len(seeds))
@@ -208,7 +218,7 @@ def evaluate(fmt="SilesiaLap", seeds=None, policies=(), *, rivals=DEFAULT_RIVALS
         o = opts[refs[0]][j]
         ep = {"seed": s, "J_star_Wh": float(J_star[refs[0]][j]), "headroom_ac": main["h"][j],
               "known": o["known"], "status": o["status"],
-              "J_star_Wh_by_reference": {r: float(opts[r][j]["J_star_Wh"]) for r in refs}}
+              "J_star_Wh_by_reference": {r: float(J_star[r][j]) for r in refs}}
         rp = o.get("replay") or {}
         if "steady" in rp:
             ep["replay_steady_Wh"] = rp["steady"]["energy_Wh"] if rp["steady"]["finished"] \
@@ -323,8 +333,10 @@ def main(argv=None):
     ap.add_argument("--reference", default="steady",
                     help="the per-episode optimum judged against, or several (comma-"
                          "separated, the first in eval.json's rows): 'steady' knows the steady "
-                         "wind (the issue's J*_c), 'gusts' the gusts too (docs/"
-                         "circuit_metrics.md section 2)")
+                         "wind (the issue's J*_c), 'gusts' the gusts too; with '-replayed' "
+                         "(steady-replayed, gusts-replayed): the lower of J* and its "
+                         "schedule's energy in the full car (docs/circuit_metrics.md "
+                         "section 2)")
     ap.add_argument("--out", default="runs/circuit_eval", help="folder for eval.json, table.md")
     a = ap.parse_args(argv)
     seeds = parse_seeds(a.seeds) if a.seeds else list(range(HELD_OUT_START,

@@ -158,14 +158,15 @@ class PlanTracker(CircuitPolicy):
         d = self.dec(obs)
         st = self._rows(d, n, i=0.0, off=0.0, x_rest=0.0, due=0.0)
         x, v = self.plan_x(d, st), d["v"]
-        lag = d["t"] - np.interp(x, self.x, self.t_plan)
+        t_x = np.interp(x, self.x, self.t_plan)              # the plan's clock here
+        lag = d["t"] - t_x
         v_ref = np.interp(x + 0.5 * v * self.dt, self.x, self.v_plan)
         v_ref = v_ref * (1.0 + _col(self.k_t, n) * np.clip(lag, -5.0, 20.0))
         t_left = self.t_left(d, n, self.t_res) - self.margin
         floor = _col(self.f_floor, n) * d["x_remaining"] / np.maximum(t_left, 1.0)
         v_ref = np.where(d["x_remaining"] < self.x_floor, np.maximum(v_ref, floor), v_ref)
         V_ff = _col(self.k_ff, n) * self.V_plan[self.step_of(x)]
-        v_ref, V_ff, guard = self.finish_guard(d, n, x, lag, v_ref, V_ff)
+        v_ref, V_ff, guard = self.finish_guard(d, n, x, lag, t_x, v_ref, V_ff)
         v_ref, brake, final = self.stop_and_corners(d, n, v_ref, V_ff > 0.0)
         e = v_ref - v
         # the integral learns the day's offset where the plan drives; frozen where it coasts
@@ -180,7 +181,7 @@ class PlanTracker(CircuitPolicy):
         V = np.where((brake > 0.0) | final, 0.0, V)
         return self.action(V, brake)
 
-    def finish_guard(self, d, n, x, lag, v_ref, V_ff):
+    def finish_guard(self, d, n, x, lag, t_x, v_ref, V_ff):
         """(v_ref, V_ff, late): over the last ``end_m`` metres, a car that would finish more
         than margin - end_guard behind the plan's clock at its present shortfall holds its
         speed, with the voltage that holds it on this grade (module docstring)."""
@@ -189,7 +190,7 @@ class PlanTracker(CircuitPolicy):
             return v_ref, V_ff, late
         v = np.maximum(d["v"], 0.5)
         short = np.maximum(np.interp(x, self.x, self.v_plan) / v - 1.0, 0.0)
-        lag_end = lag + short * (self.t_plan[-1] - np.interp(x, self.x, self.t_plan))
+        lag_end = lag + short * (self.t_plan[-1] - t_x)
         late = (d["x_remaining"] < self.end_m) & (lag_end > self.margin - self.end_guard) \
             & (d["stop_due"] <= 0.5)
         for j in np.flatnonzero(late):

@@ -115,6 +115,22 @@ def test_the_reference_that_knows_the_gusts_replays_onto_its_own_episode(tmp_pat
     assert n2["key"] == n1["key"] and n2["J_star"] == n1["J_star"] and n2["gusts"] is None
     with pytest.raises(FileNotFoundError, match="--gusts"):
         E.episode_optimum("SilesiaLap", WINDY + 1, settings=COARSE, gusts=True, solve=False)
+    # the replayed yardstick: the lower of J* and what its schedule spent in the full car
+    # (in the steady wind; knowing the gusts, in its own episode)
+    assert E.reference_Wh(gust) == gust["J_star_Wh"]
+    assert E.reference_Wh(gust, replayed=True) == min(gust["J_star_Wh"], ep_run["energy_Wh"])
+    run = steady["replay"]["steady"]
+    assert run["finished"] and E.reference_Wh(steady, replayed=True) == min(
+        steady["J_star_Wh"], run["energy_Wh"])
+    with pytest.raises(ValueError, match="no replay.*--no-replay"):
+        E.reference_Wh(n1, replayed=True)
+    res = evaluate("SilesiaLap", [WINDY], rivals=("adaptive_cruise",), n_boot=50,
+                   optimum_kw={"settings": COARSE, "replay": False}, log=lambda *_: 0,
+                   reference=("gusts-replayed", "steady-replayed"))   # replays: cached
+    by = res["episodes"][0]["J_star_Wh_by_reference"]
+    assert by["gusts-replayed"] == E.reference_Wh(gust, True) <= gust["J_star_Wh"]
+    assert by["steady-replayed"] == E.reference_Wh(steady, True)
+    assert "in the full car, in the episode)" in table(res)
 
 
 def test_evaluate_refuses_an_unknown_reference():

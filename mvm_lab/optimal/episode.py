@@ -402,6 +402,23 @@ def episode_optimum(env="SilesiaLap", seed=None, config=None, *, params=None, fr
     return out
 
 
+def reference_Wh(opt: dict, replayed=False) -> float:
+    """The yardstick of one cached optimum [Wh]: its J* (the reduced model's), or replayed, the
+    lower of J* and the energy its own schedule spends in the full car, open loop (in the
+    steady wind; the optimum that knows the gusts: in its own gusty episode). The replay is an
+    energy the car reached, so the full car's optimum is at most that; J* where it is a DNF."""
+    J = float(opt["J_star_Wh"])
+    if not replayed:
+        return J
+    rp = opt.get("replay") or {}
+    run = rp.get("episode") if opt.get("gusts") else rp.get("steady")
+    if run is None:
+        why = rp.get("error", "solved with --no-replay, or a freewheel car")
+        raise ValueError(f"{opt['format']} seed {opt['seed']}: the cached optimum has no "
+                         f"replay ({why}); a replayed reference needs one")
+    return min(J, float(run["energy_Wh"])) if run["finished"] else J
+
+
 def _json_default(o):
     if isinstance(o, np.generic):
         return o.item()
