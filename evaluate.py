@@ -1,10 +1,10 @@
 """Evaluate policies on a race format: one table, plots, CSV and a JSON summary.
 
-The command is ``mvm_lab.evaluate``: ``python evaluate.py``, ``python -m mvm_lab.evaluate``
-and the console script ``mvm-evaluate`` are the same.
+``python evaluate.py`` is ``python -m agents evaluate`` (agents/cli/evaluate.py); ``--help``
+lists the options. The toolkit's other commands: ``python -m agents --help``.
 """
 
-from mvm_lab.evaluate import main
+from agents.cli.evaluate import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

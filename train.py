@@ -1,10 +1,10 @@
 """Train an SB3 agent on a race format, then evaluate it against the baselines and the optimum.
 
-The command is ``mvm_lab.train``: ``python train.py``, ``python -m mvm_lab.train`` and the console
-script ``mvm-train`` are the same.
+``python train.py`` is ``python -m agents train`` (agents/cli/train.py); ``--help`` lists the
+options. The toolkit's other commands: ``python -m agents --help``.
 """
 
-from mvm_lab.train import main
+from agents.cli.train import main
 
 if __name__ == "__main__":
     raise SystemExit(main())

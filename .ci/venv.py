@@ -4,9 +4,11 @@
     python3 .ci/venv.py python train.py      # the main job
     python3 .ci/venv.py pytest -n 2          # the tests
 
-Needs only Python >= 3.11. Creates .venv in the checkout, installs torch==2.13.0 first (the
-CPU build on this machine's disk; any other torch request would pull a CUDA build), then the
-project with its extras. Re-installs only when pyproject.toml changes, or when the venv was
+Needs only Python >= 3.11. Creates .venv in the checkout, installs torch==2.13.0 first, then the
+project with its extras. Where pip's index or cache holds the CPU build of torch 2.13.0 (as on
+the project's CI machines) that is what it takes; elsewhere a plain request pulls a CUDA build,
+so install a CPU torch into .venv from PyTorch's CPU index first (an installed torch 2.13.0 is
+kept). Re-installs only when pyproject.toml changes, or when the venv was
 last installed from another checkout (a moved or shared .venv: its editable install would
 import the other checkout's code).
 """

@@ -1,9 +1,9 @@
-"""Accuracy and speed of the RK4 core against Radau over whole races (issue 9).
+"""Accuracy and speed of the RK4 core against Radau over whole races.
 
 Every scenario is a piecewise-constant control schedule, one (V, M_brake) per control interval
 of CONTROL_DT = 0.1 s, run through ``mvm_env.simulate`` (record_dt = control_dt) at each
-integrator setting: a fixed step (``dt=<float>``) or ``dt=None`` ("adaptive": today that is
-the fixed DEFAULT_DT; after issue 9 a step chosen per control period). Each run is compared
+integrator setting: a fixed step (``dt=<float>``) or ``dt=None`` ("adaptive": a step chosen
+per control period). Each run is compared
 on the control grid with a Radau reference of the same compiled right-hand side
 (``mvm_env.physics.evaluate``):
 
@@ -38,10 +38,10 @@ sources of mvm_env/physics/*.py: a physics change recomputes them.
 
 Stiffness: at N_PROBES states of each phase (from the reference), the eigenvalues of a
 central-difference Jacobian of (v, omega_f, omega_b, I) (x left out; states held at rest
-left out, as in mvm_lab.study.stiffness). dt_2.6 = 2.6 / max|lambda| over the damped modes
-(Re < 0) is the RK4 step limit used for the per-period step; dt_ray is the exact limit along
-each eigenvalue's ray (|R(h lambda)| = 1). Modes with Re > 0 (the wheel spin's physical
-instability) are reported as the growth rate.
+left out, as in agents.design.step_size_study.stiffness). dt_2.6 = 2.6 / max|lambda| over the
+damped modes (Re < 0) is the RK4 step limit used for the per-period step; dt_ray is the exact
+limit along each eigenvalue's ray (|R(h lambda)| = 1). Modes with Re > 0 (the wheel spin's
+physical instability) are reported as the growth rate.
 
 Phase-local errors: each phase after the first is also rerun on its own from the reference
 state at its start, so its own error shows without what the launch carried in.
@@ -82,7 +82,7 @@ FIRST_MAX_STEP = 1e-5       # [s] Radau's step cap on [0, T_SPLIT]
 STATES = ("x", "v", "omega_f", "omega_b", "I", "E_batt")
 IDX = (L.X, L.V_S, L.OMEGA_F, L.OMEGA_B, L.I_M, L.E_BATT)   # into the full state vector
 SCALE = np.array([1.0, 0.1, 0.4, 0.4, 1.0, 1.0])            # atol = rtol * SCALE
-V_TOL, E_TOL = 1e-6, 1e-6   # issue 9: [m/s] and relative
+V_TOL, E_TOL = 1e-6, 1e-6   # the accuracy targets: [m/s] and relative
 RK4_LIMIT = 2.6             # |h lambda| for a damped mode
 N_PROBES = 20               # stiffness samples per phase
 V_REST = 0.1                # [m/s] a reference slower than this is near the Coulomb holds
@@ -101,7 +101,7 @@ class Scenario:
     params: CarParams
     track: str | None = None         # builtin track name
     phases: tuple = ()               # ((kind, t0, t1), ...) for the stiffness probes
-    tags: tuple = ()                 # "cruise-dominated" / "launch": the issue's speed targets
+    tags: tuple = ()                 # "cruise-dominated" / "launch": which speed target applies
 
     @property
     def n_ctrl(self):
@@ -652,7 +652,7 @@ def summary_table(results, dts):
 
 
 def targets_table(results):
-    """Issue 9's targets for dt=None: accuracy everywhere; speed >= 5x the fixed 2e-4 s step on
+    """The targets for dt=None: accuracy everywhere; speed >= 5x the fixed 2e-4 s step on
     cruise-dominated races, >= 1x (no slower) on launch races."""
     lines = ["| scenario | kind | dt=None RK4 steps | speed vs 2e-4 (wall, cpu) "
              "| max\\|dv\\| [m/s] | max dE/E | accuracy | speed target | speed |",
@@ -824,7 +824,7 @@ def main(argv=None):
           f"simulate calls (more for short runs, up to {args.max_repeats} or {args.min_time:g} s), "
           "speed = time(2e-4) / time, timed side by side (interleaved).\n",
           "## Summary\n", summary_table(results, dts), "",
-          "Issue 9 targets for dt=None:\n", targets_table(results), "",
+          "Targets for dt=None:\n", targets_table(results), "",
           "Phase-local: each phase after the first rerun alone from the reference state at its "
           "start (no error carried over from the launch); max|dv| [m/s] / max dE/E(t):\n",
           local_table(results, dts), "",

@@ -37,11 +37,16 @@ import argparse
 import os
 import platform
 import statistics
+import sys
 import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 from machine import cpu_model
+
+# the toolkit agents/ is not installed: import it from this checkout
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 SEED = 0
 ENV_ID = "mvm_env/Sprint-v3"
@@ -195,7 +200,7 @@ def _vector_row(N, car_steps, cdt, parallel, threads):
 def _sb3_row(N, car_steps, cdt, parallel, threads):
     import numba
 
-    from mvm_lab.sb3_vec_env import make_sb3_vec_env
+    from agents.rl.sb3_vec_env import make_sb3_vec_env
     venv = make_sb3_vec_env(ENV_ID, n_envs=N, seed=SEED, parallel=parallel)
     venv.reset()
     n = max(1, car_steps // N)
@@ -625,8 +630,8 @@ def main(argv=None):
         autogroup = False
     if autogroup:
         print("Linux autogroup scheduling is on (/proc/sys/kernel/sched_autogroup_enabled): "
-              "busy CPUs are shared between sessions, not threads, so while other sessions "
-              "keep both cores busy this session gets about the same CPU with 2 threads as "
+              "busy CPUs are shared between login groups, not threads, so while other groups "
+              "keep both cores busy this run gets about the same CPU with 2 threads as "
               "with 1 (compare the cores' worth above): the wall-clock speed-up cannot show "
               "here, whatever the code does.")
     if peer is not None:

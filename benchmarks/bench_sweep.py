@@ -4,7 +4,7 @@
     python benchmarks/bench_sweep.py --no-docs       # print only
     python benchmarks/bench_sweep.py --trials 4 --maxiter 3    # a quick look
 
-A trial is one gear ratio of mvm_lab.gear's sweep (the tuned strong baseline of Sprint for the
+A trial is one gear ratio of agents.design.gear's sweep (the tuned strong baseline of Sprint for the
 car with that i12, ~40 s of one core each: equal work, no randomness), each in its own
 process as every sweep trial is. Each executor starts from an empty output folder, so nothing
 is cached between them; Ray's wall time includes ray.init. The table goes into docs/agents.md
@@ -27,16 +27,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from mvm_lab import sweep as S  # noqa: E402
+from agents.experiments import sweep as S  # noqa: E402
 
-DOC = ROOT / "docs" / "agents.md"
+DOC = ROOT / "docs" / "experiments" / "speed.md"
 BEGIN, END = "<!-- bench_sweep:begin -->", "<!-- bench_sweep:end -->"
 
 
 def specs(out, n, budget):
     base = {"kind": "gear", "out": str(out), "layout": "sweep", "car": None, "budget": budget,
             "config": None, "with_optimum": False, "hp": {}}
-    # not i12 = 8, the default car: its tunings ship in mvm_lab/cache (nothing to tune)
+    # not i12 = 8, the default car: its tunings ship in agents/data (nothing to tune)
     ratios = [round(5.0 + 0.4 * i, 1) for i in range(n)]
     return S.grid_specs(base, ["Sprint"], gears=ratios)
 

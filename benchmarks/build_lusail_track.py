@@ -8,7 +8,7 @@ Source: the plan view of Lusail (Losail) International Circuit, Qatar, file
 Copyright (c) 2019-2022 Tomislav Bacinger; notice in mvm_env/data/tracks/NOTICE.md). It is a
 hand-drawn centre line: 107 lon/lat vertices (the last is the first again), straights as single
 segments up to ~1 km, corners as a few vertices. It has no elevation: the file's one
-``altitude`` property (5 m) is used everywhere, so the lap is flat (docs/tracks_second.md).
+``altitude`` property (5 m) is used everywhere, so the lap is flat (docs/tracks.md, Lusail).
 
 Processing (all deterministic, numpy/scipy only):
 

@@ -10,10 +10,11 @@ End to end, with only the standard library and pip:
 2. create a venv and install exactly ``name==floor`` for each (binary wheels only);
 3. build the project's wheel from a copy of the checkout (pip builds in-tree, so building
    from the checkout itself would write ``build/`` and ``*.egg-info`` into it), check that
-   its only top-level packages are mvm_env and mvm_lab, and install it with ``--no-deps``;
+   its only top-level package is mvm_env (the toolkit agents/ runs from the checkout), and
+   install it with ``--no-deps``;
 4. ``pip check`` (the floors satisfy the wheel's and each other's requirements);
 5. from a directory outside the checkout (so it is not on sys.path), a smoke run: import
-   mvm_env and mvm_lab (no torch/SB3 imported), gym.make every registered id, reset and 50
+   mvm_env (no torch/SB3 imported), gym.make every registered id, reset and 50
    random steps, gym.make_vec(id, num_envs=4), simulate(5.0, 50.9) and its energy audit (also
    on the builtin track, which needs scipy and the package data), gymnasium's check_env on
    each env. Any warning fails the run.
@@ -63,7 +64,7 @@ BELOW = {
 }
 
 #: The wheel's top-level packages, exactly.
-TOP_LEVEL = {"mvm_env", "mvm_lab"}
+TOP_LEVEL = {"mvm_env"}
 
 #: Not copied when building the wheel (as .gitignore, plus the VCS and the venv).
 _IGNORE = (".git", ".venv", "venv", "__pycache__", "*.pyc", "*.egg-info", "build", "dist",
@@ -187,11 +188,10 @@ def _():
     assert not where.startswith(REPO), f"mvm_env imported from the checkout: {where}"
     out["mvm_env"] = mvm_env.__file__
 
-@check("import mvm_lab (no torch/SB3)")
+@check("import mvm_env imports no torch/SB3")
 def _():
-    import mvm_lab
     heavy = sorted(m for m in ("torch", "stable_baselines3", "sb3_contrib") if m in sys.modules)
-    assert not heavy, f"import mvm_lab imported {heavy}"
+    assert not heavy, f"import mvm_env imported {heavy}"
 
 @check("gym.make + reset + 50 steps")
 def _():

@@ -1,6 +1,6 @@
 """The circuit baselines tuned for the freewheel car: nominal and on randomised windy seeds.
 
-    python -m mvm_lab.baselines --format circuits --car freewheel     # tune (cached)
+    python -m agents baselines --format circuits --car freewheel     # tune (cached)
     python benchmarks/freewheel_baselines.py [--seeds 10] [--formats SilesiaLap,SilesiaStop]
 
 Per format and tuned family (from the cache, never tuned here): the nominal race (the cache
@@ -14,16 +14,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+# the toolkit agents/ is not installed: import it from this checkout
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def main(argv=None):
     from mvm_env import CarParams
     from mvm_env.params import load_car
-    from mvm_lab.baselines import CIRCUIT_FORMATS, TUNED, get_baseline, tuned_entry
-    from mvm_lab.rollout import rollout
+    from agents.baselines import get_baseline
+    from agents.drivers.tuned import CIRCUIT_FORMATS, TUNED, tuned_entry
+    from agents.drivers.rollout import rollout
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=10)

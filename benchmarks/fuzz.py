@@ -1,4 +1,4 @@
-"""Fuzz harness (issue 9, "never silent"): random cars and configs through simulate() and the env.
+"""Fuzz harness ("never silent"): random cars and configs through simulate() and the env.
 
     .venv/bin/python benchmarks/fuzz.py --cars 10000 --env-steps 1000000 --workers 2 --seed 0 \
         --out out/fuzz
@@ -174,7 +174,7 @@ def draw_table(rng, table):
 def draw_car(rng, style="fuzz"):
     """Field changes {"unit.name": value} of one random car and a note of how they were drawn.
 
-    style "fuzz": the issue's fuzz (wide draws, extremes, tables, model forms);
+    style "fuzz": the wide fuzz (wide draws, extremes, tables, model forms);
     "mild": a few fields 0.5x..2x (mostly valid cars, for the env part and config cases).
     """
     scalars, tables, choices = fields_cached()

@@ -3,8 +3,8 @@
     python benchmarks/plan_information.py --format SilesiaLap [--seeds 1000000-1000019]
     python benchmarks/plan_information.py --format SilesiaLap --freewheel
 
-Per held-out seed, the plan tracker (``mvm_lab.plan_tracker``; a freewheel car's: the DP's
-schedule by ``ScheduleDriver`` with ``WINDY_DRIVER``) is run four ways:
+Per held-out seed, the plan tracker (``agents.plan_drivers.plan_tracker``; a freewheel car's: the
+DP's schedule by ``ScheduleDriver`` with ``WINDY_DRIVER``) is run four ways:
 on the nominal plan (what it races with) and on the episode's own plan (the per-episode
 optimum, solved here: it knows the day's car and steady wind), each in the episode's steady
 wind (no gusts) and in the episode itself (gusts). Against that episode's J*_c:
@@ -21,20 +21,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+# the toolkit agents/ is not installed: import it from this checkout
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def own_plan(ep, log=lambda *a: None):
     """The per-episode optimum as a plan: {x, v, t, V} (as ``plan_tracker.plan_for`` makes) for
     the paper's car, the DPResult for a freewheel car (as ``freewheel_tracker`` takes)."""
-    from mvm_lab.optimal.episode import episode_race, reference_optimum, settings_for
-    from mvm_lab.plan_tracker import PLAN_DS, plan_of
+    from agents.optimal.episode import episode_race, reference_optimum, settings_for
+    from agents.plan_drivers.plan_tracker import PLAN_DS, plan_of
 
     if ep["params"].powertrain.freewheel:
-        from mvm_lab.optimal.freewheel import qs_car
-        from mvm_lab.optimal.qs import DP
+        from agents.optimal.freewheel import qs_car
+        from agents.optimal.dp import DP
 
         return DP(episode_race(ep), qs_car(ep["params"]), dv=0.05, ds=1.0).solve()
     return plan_of(reference_optimum(episode_race(ep), ep["params"],
@@ -43,9 +48,9 @@ def own_plan(ep, log=lambda *a: None):
 
 def tracker(fmt, params, plan):
     """The plan tracker of the nominal car on a plan (None: the nominal one)."""
-    from mvm_lab.optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
-    from mvm_lab.plan_tracker import PlanTracker
-    from mvm_lab.policy import ObsDecoder
+    from agents.optimal.freewheel import WINDY_DRIVER, ScheduleDriver, reference
+    from agents.plan_drivers.plan_tracker import PlanTracker
+    from agents.drivers.policy import ObsDecoder
 
     dec = ObsDecoder({"format": fmt, "car": params})
     if params.powertrain.freewheel:
@@ -56,8 +61,8 @@ def tracker(fmt, params, plan):
 
 def run(fmt, seeds, params=None, log=print) -> list:
     from mvm_env import CarParams
-    from mvm_lab.optimal.episode import episode_optimum, read_episode
-    from mvm_lab.rollout import rollout
+    from agents.optimal.episode import episode_optimum, read_episode
+    from agents.drivers.rollout import rollout
 
     params = params or CarParams()
     rows = []
@@ -98,7 +103,7 @@ def table(rows) -> str:
 
 
 def main(argv=None):
-    from mvm_lab.optimal.episode import parse_seeds
+    from agents.optimal.episode import parse_seeds
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--format", default="SilesiaLap")

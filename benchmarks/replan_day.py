@@ -1,5 +1,5 @@
-"""The identify-and-re-plan driver (``mvm_lab.replan``) against the plan tracker on held-out
-seeds, for the freewheel car (default) or the paper's car (``--paper``).
+"""The identify-and-re-plan driver (``agents.plan_drivers.replan``) against the plan tracker on
+held-out seeds, for the freewheel car (default) or the paper's car (``--paper``).
 
     python benchmarks/replan_day.py [--format SilesiaLap] [--seeds 1000000-1000019] [--paper]
         [--mass | --no-mass] [--replan-at 150,250,400,600,800,1000] [--oracle] [--no-tracker]
@@ -23,15 +23,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
+
+# the toolkit agents/ is not installed: import it from this checkout
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 DAY = ("m_driver", "roll_scale", "wind_speed", "wind_from_deg")
 
 
 def cached_optimum(fmt, seed, car, gusts, replayed=False):
     """The cached per-episode optimum, solved with its replay or (unless replayed) without."""
-    from mvm_lab.optimal.episode import episode_optimum
+    from agents.optimal.episode import episode_optimum
 
     try:
         return episode_optimum(fmt, seed, params=car, solve=False, gusts=gusts)
@@ -43,12 +48,12 @@ def cached_optimum(fmt, seed, car, gusts, replayed=False):
 
 def main(argv=None):
     from mvm_env.params import load_car
-    from mvm_lab.circuit_eval import summarize
-    from mvm_lab.optimal.episode import parse_seeds, read_episode, reference_Wh
-    from mvm_lab.plan_tracker import PlanTracker, freewheel_tracker
-    from mvm_lab.policy import ObsDecoder
-    from mvm_lab.replan import ReplanDriver
-    from mvm_lab.rollout import rollout
+    from agents.evaluation.heldout import summarize
+    from agents.optimal.episode import parse_seeds, read_episode, reference_Wh
+    from agents.plan_drivers.plan_tracker import PlanTracker, freewheel_tracker
+    from agents.drivers.policy import ObsDecoder
+    from agents.plan_drivers.replan import ReplanDriver
+    from agents.drivers.rollout import rollout
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--format", default="SilesiaLap")

@@ -3,8 +3,9 @@
     python benchmarks/rl_sensitivity.py                    # Sprint (default car)
     python benchmarks/rl_sensitivity.py --format Eco --episodes 64
 
-Why RL struggles to improve on the tuned drivers (docs/results.md, "What was tried"): the whole gap
-between the strong baseline and the reference optimum is ~1e-4 of the return, while
+Why RL struggles to improve on the tuned drivers (docs/experiments/straight_formats.md, "What
+was tried"): the whole gap between the strong baseline and the reference optimum is ~1e-4 of the
+return, while
 
 * a constant perturbation far below what a policy network resolves (0.001 action units of
   voltage = 0.025 V, or a 0.2 N m brake drag) costs about as much, and
@@ -19,13 +20,18 @@ noise of several standard deviations (``--episodes`` noisy episodes each).
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 
-from mvm_lab.baselines import get_baseline
-from mvm_env import CarParams
-from mvm_lab.rollout import rollout
-from mvm_lab.policy import BasePolicy
+# the toolkit agents/ is not installed: import it from this checkout
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from agents.baselines import get_baseline  # noqa: E402
+from agents.drivers.policy import BasePolicy  # noqa: E402
+from agents.drivers.rollout import rollout  # noqa: E402
+from mvm_env import CarParams  # noqa: E402
 
 
 class Perturbed(BasePolicy):

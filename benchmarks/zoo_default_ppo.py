@@ -7,7 +7,7 @@
 
 Each format is one ``python -m rl_zoo3.train --algo ppo`` run on a file that sets only
 n_envs, n_timesteps, normalize and gamma (every other PPO setting is SB3's default, as the
-Zoo leaves it), plus the measuring callback ``mvm_lab.zoo.StopWhenFinished``: at step 0
+Zoo leaves it), plus the measuring callback ``agents.rl.zoo_callbacks.StopWhenFinished``: at step 0
 and every ``--eval-freq`` steps, ``--episodes`` deterministic races; training stops at the first
 evaluation in which every race finished, else at ``--max-steps``.
 
@@ -46,7 +46,7 @@ def hyperparams(fmt: str, args, log: Path) -> dict:
         "policy": "MlpPolicy",
         "normalize": True,
         "gamma": round(1.0 - 1.0 / race_steps(fmt), 6),
-        "callback": [{"mvm_lab.zoo.StopWhenFinished": {
+        "callback": [{"agents.rl.zoo_callbacks.StopWhenFinished": {
             "eval_freq": int(args.eval_freq), "n_episodes": args.episodes, "log": str(log),
             "at_start": True, "stop": not args.no_stop}}],
     }}

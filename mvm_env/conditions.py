@@ -30,7 +30,7 @@ Ranges and their sources (``WIND_RANGES``, drawn uniformly when ``randomize`` is
   circuit) and z held at z_min = 2 m below it: c_r(2 m) = 0.70, so 4 m/s at the car is
   5.7 m/s at 10 m (Beaufort 3-4). Shell Eco-marathon Europe 2025 at Silesia Ring ran in
   wind that a guide called "a bit too windy" (marcelburger.com/shell-eco-marathon, 14 June
-  2025); stronger wind than this stops a track session for safety, not for strategy.
+  2025); stronger wind than this stops the running on track for safety, not for strategy.
 * direction uniform over the compass: no prevailing wind is assumed for one race day.
 * turbulence intensity I = sigma_u / U in [0.22, 0.36]: EN 1991-1-4 eq. (4.7), I_v =
   k_I / (c_0 ln(z / z0)) with k_I = c_0 = 1 at z_min, for terrain categories I (z0 = 0.01 m,

@@ -23,8 +23,15 @@ from pathlib import Path
 import numpy as np
 
 from . import conditions
-from .params import (BUILTIN_CARS, CarParams, ParameterError, Range, _check_scalar, _f,
-                     load_car)
+from .params import (
+    BUILTIN_CARS,
+    CarParams,
+    ParameterError,
+    Range,
+    check_scalar,
+    param_field,
+    load_car,
+)
 from .physics.step_size import H_MIN
 from .tasks import CIRCUIT_FORMATS, FORMATS, RaceFormat, RewardWeights, get_format
 
@@ -48,7 +55,7 @@ _WEIGHTS = tuple(f.name for f in fields(RewardWeights))
 
 def _opt(default, unit, rule, doc, none=None):
     """A config field: params' field helper plus "none", what None means (None: not allowed)."""
-    f = _f(default, unit, "config", rule, doc)
+    f = param_field(default, unit, "config", rule, doc)
     return field(default=f.default, metadata={**f.metadata, "none": none})
 
 
@@ -173,7 +180,7 @@ def _check(f, value):
         return None
     if isinstance(rule, Range):
         try:
-            return _check_scalar(path, value, meta)
+            return check_scalar(path, value, meta)
         except ParameterError as e:   # a config error is a ValueError, not a car's
             raise ValueError(str(e) + (f"; or None ({none})" if none else "")) from None
     if isinstance(rule, tuple):   # choices: the format names

@@ -9,7 +9,7 @@
 The race logic (rewards, episode end, observation) lives in ``mvm_env.tasks`` as batch
 functions, the configuration in ``mvm_env.config`` and the action mapping in
 ``mvm_env.actions``; ``mvm_env.fleet.Cars`` runs them with the physics kernels for N cars and
-is shared by this env (N = 1), ``MVMRaceVectorEnv`` and the SB3 adapter in ``mvm_lab``.
+is shared by this env (N = 1), ``MVMRaceVectorEnv`` and the SB3 adapter in ``agents``.
 """
 
 from __future__ import annotations
@@ -77,17 +77,17 @@ class MVMRaceEnv(Configured, gym.Env):
 
     The University of Debrecen electric prototype race car of the MVM Energy Race (Szántó,
     Hajdu, Sziki: *Dynamic Simulation of a Prototype Race Car Driven by Series Wound DC
-    Motor in Matlab-Simulink*) on a straight, flat track. The agent sets the chopper's supply
-    voltage of the series wound DC motor and the braking torque; the car must win a race
-    format: **Sprint** (200 m in the least time), **TimeTrial** (longest distance in 60 s),
-    **EnergyBudget** (longest distance in 120 s on 20 Wh; the supply is cut when the budget
-    is spent) or **Eco** (1 km at >= 25 km/h average, i.e. within 144 s, on the least battery
-    energy; not finishing in time is a DNF). The **circuit formats** race laps of a `Track`
-    (grade and curvature under the car, the packaged Shell Eco-marathon Europe 2025 lap of
-    Silesia Ring by default) on the least energy: **SilesiaRace** (the real event: 11 laps
-    within 35 min), **SilesiaLap** (one lap at that pace, 190.9 s) and **SilesiaStop** (one
-    lap with a full stop in the stop zone, 320-370 m, on every lap), in a wind field with
-    gusts (`mvm_env.conditions`).
+    Motor in Matlab-Simulink*). The agent sets the chopper's supply voltage of the series
+    wound DC motor and the braking torque; the car must win a race format. The **straight
+    formats** run on a straight, flat road (the paper's test bench): **Sprint** (200 m in the
+    least time), **TimeTrial** (longest distance in 60 s), **EnergyBudget** (longest distance
+    in 120 s on 20 Wh; the supply is cut when the budget is spent) or **Eco** (1 km at an
+    average of >= 25 km/h, i.e. within 144 s, on the least battery energy; not finishing in
+    time is a DNF). The **circuit formats** race laps of a `Track` (grade and curvature under
+    the car, the packaged Shell Eco-marathon Europe 2025 lap of Silesia Ring by default) on
+    the least energy: **SilesiaRace** (the real event: 11 laps within 35 min), **SilesiaLap**
+    (one lap at that pace, 190.9 s) and **SilesiaStop** (one lap with a full stop in the stop
+    zone, 320-370 m, on every lap), in a wind field with gusts (`mvm_env.conditions`).
 
     ## Action Space
 
@@ -152,10 +152,19 @@ class MVMRaceEnv(Configured, gym.Env):
 
     The paper's model (equations I-XII: motor current with current-dependent inductances,
     chain drive, driven rear and free front wheels with Pacejka slip, body with the exact
-    algebraic load-transfer loop, air drag, rolling resistance) compiled with numba and
-    integrated by fixed-step RK4 at `physics_dt` (default `mvm_env.physics.DEFAULT_DT`) for
-    `control_dt / physics_dt` steps per action. Energies (battery, every loss) are states
-    of the integration; "energy used" is the state's E_batt.
+    algebraic load-transfer loop, air drag, rolling resistance; on a circuit also the grade
+    and the curvature under the car, with its cornering drag) compiled with numba and
+    integrated by RK4. By default (`physics_dt = None`) the step is chosen for each control
+    period from the state at its start (`mvm_env.physics.step_size`): the smaller of a
+    stability limit (every damped mode of the linearised dynamics inside RK4's region, with a
+    safety factor) and an accuracy limit (a shadow run's error in v and the battery energy per
+    unit time), at most 5 ms and dividing `control_dt`; a period whose step guard trips, whose
+    energy audit fails or that meets a fault is redone on a finer step
+    (`mvm_env.physics.integrate`; the accuracy refinement stops at `DEFAULT_DT` = 0.2 ms, and
+    a fault stands once that step or a finer one confirms it). An explicit `physics_dt` is
+    fixed-step RK4 instead, `control_dt / physics_dt` steps per action, checked against the
+    stability limit and the energy audit. Energies (battery, every loss) are states of the
+    integration; "energy used" is the state's E_batt.
 
     ## Rewards
 
@@ -257,7 +266,7 @@ class MVMRaceEnv(Configured, gym.Env):
     `gym.make_vec(id, num_envs=N)` builds `mvm_env.vector.MVMRaceVectorEnv`: all cars in one
     numba batch kernel (parallel over cores for N >= 64), next-step autoreset, per-env
     seeding, bit-identical to N single envs. For Stable-Baselines3 use
-    `mvm_lab.sb3_vec_env.MVMRaceSB3VecEnv`.
+    `agents.rl.sb3_vec_env.MVMRaceSB3VecEnv`.
 
     ## Version History
 

@@ -1,7 +1,7 @@
 """The N-car core behind every env adapter; the contract for vector adapters.
 
 ``MVMRaceEnv`` (one car), ``MVMRaceVectorEnv`` (Gymnasium's VectorEnv) and the SB3 VecEnv in
-``mvm_lab.sb3_vec_env`` are thin adapters over the pieces here, so all of them run the same
+``agents.rl.sb3_vec_env`` are thin adapters over the pieces here, so all of them run the same
 physics, rewards and episode ends bit for bit:
 
 * ``resolve_config(config, race_format) -> Setup``: a config (dict or ``EnvConfig``) resolved

@@ -107,9 +107,12 @@ TABLE_MAX_KNOTS = 10_000
 TABLE_X_MAX = 1e8
 
 
-def _f(default, unit, source, rule: Range, doc=""):
+def param_field(default, unit, source, rule: Range, doc=""):
     return field(default=default,
                  metadata={"unit": unit, "source": source, "rule": rule, "doc": doc})
+
+
+_f = param_field     # short, for the tables below
 
 
 def _choice(default, options, doc=""):
@@ -123,7 +126,7 @@ FLAG = (False, True)
 
 def _flag(default, source, doc=""):
     """A flag added after the car's dict became a cache key: ``to_dict()`` leaves it out at its
-    default, so every car without it keeps its params hash (mvm_lab's cached optima)."""
+    default, so every car without it keeps its params hash (the cached optima in agents)."""
     return field(default=default, metadata={"unit": "-", "source": source, "rule": FLAG,
                                             "doc": doc, "omit_default": True})
 
@@ -344,7 +347,7 @@ def _show(value) -> str:
     return r if len(r) <= 200 else r[:200] + "..."
 
 
-def _check_scalar(path, value, meta, ranges=True):
+def check_scalar(path, value, meta, ranges=True):
     """The value as a float (or the chosen option); ranges=False checks type and finiteness."""
     unit, rule = meta["unit"], meta["rule"]
     if rule is FLAG:
@@ -446,14 +449,14 @@ def _validate_unit(name, obj):
             value = _check_table(path, value, f.metadata)
         else:
             is_late = isinstance(rule, Range) and rule.late
-            value = _check_scalar(path, value, f.metadata, ranges=not is_late)
+            value = check_scalar(path, value, f.metadata, ranges=not is_late)
             if is_late:
                 late.append((path, value, f.metadata))
         object.__setattr__(obj, f.name, value)
     if name == "tyre":
         _check_friction_curve(obj)
     for path, value, meta in late:
-        _check_scalar(path, value, meta)
+        check_scalar(path, value, meta)
 
 
 def _check_friction_curve(t):

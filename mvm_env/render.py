@@ -14,6 +14,8 @@ are ignored.
 Circuit view: ``Renderer(..., track=mvm_env.track.builtin("silesia_ring_2025"))`` draws,
 instead of the side view, a top view of the track with the car on it (and the part of the
 lap driven so far), the elevation profile z(s) with the car's position, and the read-outs.
+``Renderer(...)`` gives a ``SideViewRenderer`` without a track and a ``CircuitRenderer``
+with one (the env passes its format's track: None on the straight formats).
 The readout then also needs s_lap [m] (distance into the lap; wrapped modulo the length on a
 closed track, clamped on an open one) and may give lap (1-based), laps (of the race) and
 wind_head [m/s] (head wind > 0, tail wind < 0).
@@ -120,6 +122,10 @@ def _fmt(val, spec, unit=""):
 class Renderer:
     """Draws readouts of the car as frames; see the module docstring.
 
+    ``Renderer(...)`` makes the scene the track asks for: a :class:`SideViewRenderer` without
+    a track (the straight formats), a :class:`CircuitRenderer` with one. This class holds what
+    both share: the checked options, the figure and its blitted frames, the "human" window.
+
     Args:
         render_mode: "rgb_array" (frames as arrays) or "human" (a window).
         width, height: frame size in pixels (default 600 x 300).
@@ -135,6 +141,11 @@ class Renderer:
             side view of a straight (view_width, R and the gauge scales are
             unused by the circuit view).
     """
+
+    def __new__(cls, *args, **kwargs):
+        if cls is Renderer:
+            cls = SideViewRenderer if kwargs.get("track") is None else CircuitRenderer
+        return super().__new__(cls)
 
     def __init__(self, render_mode="rgb_array", *, width=600, height=300, view_width=12.0,
                  V_max=None, M_brake_max=None, R=None, realtime=1.0, track=None):
@@ -164,365 +175,57 @@ class Renderer:
         self._closed = False
         self._window = None   # "human": ("pygame", screen) / ("mpl", (manager, image))
         self._wall_prev = None       # "human" pacing: (wall time, sim time) last shown
-        self._phi_b = 0.0            # back-wheel angle integrated from omega_b [rad]
-        self._t_prev = None
 
-        mpl = _import_matplotlib()
+        Figure, FigureCanvasAgg, patches, Line2D = _import_matplotlib()
         if render_mode == "human":
             ok, why = _display_available()
             if not ok:
                 raise RuntimeError(_NO_DISPLAY.format(why=why))
             self._backend = self._pick_human_backend()
-        if track is None:
-            self._build(*mpl)
-        else:
-            self._build_circuit(*mpl)
-
-    # ------------------------------------------------------------------ drawing
-    def _build(self, Figure, FigureCanvasAgg, patches, Line2D):
-        W, H, dpi = self.width, self.height, 100.0
-        self._fig = fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi, facecolor="white")
+        dpi = 100.0
+        self._fig = fig = Figure(figsize=(self.width / dpi, self.height / dpi), dpi=dpi,
+                                 facecolor="white")
         self._canvas = FigureCanvasAgg(fig)
         # Blitting: everything that changes is "animated" and drawn over a cached
         # background in this order (a full canvas.draw() costs ~2x more).
         self._dynamic = []
-        dyn = self._dyn
-        s = min(W / 600.0, H / 300.0)   # font scale
-        txt = {"color": _TEXT_C, "transform": fig.transFigure, "va": "center"}
-
-        # header: format | time | distance, then a progress bar
-        self._t_format = dyn(fig.text(0.015, 0.955, "", ha="left", fontsize=10 * s,
-                                      fontweight="bold", **txt))
-        self._t_time = dyn(fig.text(0.50, 0.955, "", ha="center", fontsize=10 * s, **txt))
-        self._t_dist = dyn(fig.text(0.985, 0.955, "", ha="right", fontsize=10 * s, **txt))
-        pax = fig.add_axes((0.015, 0.895, 0.97, 0.014))
-        pax.set_axis_off()
-        pax.set_xlim(0, 1)
-        pax.set_ylim(0, 1)
-        self._prog_bg = dyn(pax.add_patch(patches.Rectangle((0, 0), 1, 1, color="#e3e7eb", lw=0)))
-        self._prog = dyn(pax.add_patch(patches.Rectangle((0, 0), 0, 1, color="#3a7bd5", lw=0)))
-
-        # track: world u = x_world - x, so the car stays put and the world scrolls
-        ax = self._track = fig.add_axes((0.0, 0.38, 1.0, 0.48))
-        ax.set_axis_off()
-        u0 = -_VIEW_BEHIND * self.view_width
-        ax.set_xlim(u0, u0 + self.view_width)
-        ppm = W / self.view_width                       # px per m
-        y_top = 0.48 * H / ppm - 0.6
-        ax.set_ylim(-0.6, y_top)
-        ax.add_patch(patches.Rectangle((u0, 0), self.view_width, y_top, color=_SKY, lw=0))
-        ax.add_patch(patches.Rectangle((u0, -0.08), self.view_width, 0.08, color=_GRASS, lw=0))
-        ax.add_patch(patches.Rectangle((u0, -0.6), self.view_width, 0.52, color=_ROAD, lw=0))
-        self._u0 = u0
-        # distant hills scroll at a third of the speed: a cue of depth and motion
-        self._hill_u = np.linspace(u0, u0 + self.view_width, 121)
-        self._hills = dyn(ax.add_patch(patches.Polygon(np.zeros((123, 2)), closed=True,
-                                                       fc="#c3dbc9", ec="none", zorder=1)))
-        lw = max(1.0, s)
-        self._minor = dyn(ax.add_line(Line2D([], [], color="#c9ced4", lw=lw)))
-        self._major = dyn(ax.add_line(Line2D([], [], color="#f4f4f4", lw=2 * lw)))
-        n_lab = int(self.view_width // 10) + 2
-        self._labels = [dyn(ax.text(0, -0.42, "", ha="right", va="center", color="white",
-                                    fontsize=8 * s, visible=False)) for _ in range(n_lab)]
-        # finish: checkered band on the road and a banner
-        checker = np.indices((6, 2)).sum(0) % 2
-        self._finish = dyn(ax.imshow(checker, cmap="gray", vmin=0, vmax=1,
-                                     extent=(0, 0.3, -0.6, 0), interpolation="nearest",
-                                     zorder=3, visible=False))
-        self._finish_pole = dyn(ax.add_line(Line2D([], [], color="#222", lw=1.5 * lw,
-                                                   zorder=3)))
-        banner = {"boxstyle": "square,pad=0.25", "fc": "#222", "ec": "none"}
-        self._finish_txt = dyn(ax.text(0, y_top - 0.25, "FINISH", ha="center", va="center",
-                                       fontsize=8 * s, fontweight="bold", color="white",
-                                       zorder=4, bbox=banner, visible=False))
-        # car: static, but drawn each frame so that it covers the finish pole
-        # when passing it; then the turning spokes
-        dyn(ax.add_patch(patches.Polygon(_BODY, closed=True, fc=_BODY_C, ec="#7a0a1c",
-                                         lw=lw, zorder=5)))
-        dyn(ax.add_patch(patches.Polygon(_CANOPY, closed=True, fc=_CANOPY_C, ec="none",
-                                         zorder=6)))
-        for uc in (_U_BACK, _U_FRONT):
-            dyn(ax.add_patch(patches.Circle((uc, _R_DRAW), _R_DRAW, fc=_TYRE_C, ec="none",
-                                            zorder=7)))
-            dyn(ax.add_patch(patches.Circle((uc, _R_DRAW), 0.72 * _R_DRAW, fc="#9aa3ad",
-                                            ec="none", zorder=7)))
-        self._spokes = [dyn(ax.add_line(Line2D([], [], color="#2b2f33", lw=1.6 * lw,
-                                               solid_capstyle="round", zorder=8)))
-                        for _ in range(2)]
-
-        # read-outs
-        big = {"transform": fig.transFigure, "va": "baseline", "color": _TEXT_C}
-        self._t_speed = dyn(fig.text(0.175, 0.15, "", ha="right", fontsize=24 * s,
-                                     fontweight="bold", **big))
-        fig.text(0.185, 0.15, "km/h", ha="left", fontsize=10 * s, **big | {"color": _DIM_C})
-        fig.text(0.015, 0.29, "speed", ha="left", fontsize=8 * s, **big | {"color": _DIM_C})
-        rows = (0.27, 0.16, 0.05)
-        self._vals = {}
-        for (key, label), y in zip((("I", "current"), ("E", "energy"), ("slip", "slip")), rows):
-            fig.text(0.29, y, label, ha="left", fontsize=8 * s, color=_DIM_C,
-                     transform=fig.transFigure, va="baseline")
-            self._vals[key] = dyn(fig.text(0.56, y, "", ha="right", fontsize=11 * s,
-                                           fontweight="bold", **big))
-        # bar gauges for V and brake
-        self._gauges = {}
-        gx, gw = 0.61, 0.37
-        for key, label, color, y in (("V", "voltage", "#2e9c5a", 0.25),
-                                     ("M", "brake", "#d1495b", 0.08)):
-            fig.text(gx, y + 0.045, label, ha="left", fontsize=8 * s, color=_DIM_C,
-                     transform=fig.transFigure, va="baseline")
-            val = dyn(fig.text(gx + gw, y + 0.045, "", ha="right", fontsize=11 * s,
-                               fontweight="bold", **big))
-            gax = fig.add_axes((gx, y, gw, 0.03))
-            gax.set_axis_off()
-            gax.set_xlim(0, 1)
-            gax.set_ylim(0, 1)
-            gax.add_patch(patches.Rectangle((0, 0), 1, 1, color="#e3e7eb", lw=0))
-            bar = dyn(gax.add_patch(patches.Rectangle((0, 0), 0, 1, color=color, lw=0)))
-            self._gauges[key] = (val, bar)
-
-        fig.add_artist(Line2D([0.275, 0.275], [0.03, 0.33], color="#e3e7eb", lw=lw,
-                              transform=fig.transFigure))
-        fig.add_artist(Line2D([0.595, 0.595], [0.03, 0.33], color="#e3e7eb", lw=lw,
-                              transform=fig.transFigure))
+        self._build(fig, patches, Line2D)
         self._canvas.draw()     # static parts only: animated artists are skipped
         self._bg = self._canvas.copy_from_bbox(fig.bbox)
+
+    # ------------------------------------------------------------------ scene
+    def _build(self, fig, patches, Line2D):
+        """Add the scene's artists to ``fig``; the changing ones through ``_dyn``."""
+        raise NotImplementedError
+
+    def _update(self, readout):
+        """Set the changing artists from ``readout``."""
+        raise NotImplementedError
 
     def _dyn(self, artist):
         artist.set_animated(True)
         self._dynamic.append(artist)
         return artist
 
-    def _update(self, readout):
-        if self.track is not None:
-            self._update_circuit(readout)
-            return
-        t, x = _checked(readout)
-        v, I, V = _num(readout, "v"), _num(readout, "I"), _num(readout, "V")
-        M, E = _num(readout, "M_brake"), _num(readout, "E_batt_Wh")
-        goal, t_lim = _num(readout, "distance_goal"), _num(readout, "time_limit")
-        # inf / nan / <= 0 mean "no goal" / "no limit", like None
-        goal = goal if goal is not None and math.isfinite(goal) and goal > 0 else None
-        t_lim = t_lim if t_lim is not None and math.isfinite(t_lim) and t_lim > 0 else None
-        omega_b, slip_b = _num(readout, "omega_b"), _num(readout, "slip_b")
-        V_max = _num(readout, "V_max") or self.V_max
-        M_max = _num(readout, "M_brake_max") or self.M_brake_max
-
-        # header
-        self._t_format.set_text(str(readout.get("format") or ""))
-        self._t_time.set_text(f"t  {t:.2f} s" + (f" / {t_lim:g} s" if t_lim else ""))
-        self._t_dist.set_text(f"x  {x:.1f} m" + (f" / {goal:g} m" if goal else ""))
-        frac = x / goal if goal else (t / t_lim if t_lim else None)
-        self._prog.set_visible(frac is not None)
-        self._prog_bg.set_visible(frac is not None)
-        if frac is not None:
-            self._prog.set_width(min(max(frac, 0.0), 1.0))
-
-        # world scrolls under the car
-        lo, hi = x + self._u0, x + self._u0 + self.view_width
-        m = np.arange(math.floor(lo), math.ceil(hi) + 1, dtype=float)
-        self._minor.set_data(_segments(m - x, 0.0, -0.12))
-        maj = np.arange(math.ceil(lo / 10) * 10, hi + 10, 10.0)
-        self._major.set_data(_segments(maj - x, 0.0, -0.28))
-        for i, lab in enumerate(self._labels):
-            if i < len(maj):
-                lab.set_position((maj[i] - x - 0.12, -0.42))
-                lab.set_text(f"{maj[i]:.0f} m")
-            lab.set_visible(i < len(maj))
-        show_fin = goal is not None and lo - 1 < goal < hi + 1
-        for art in (self._finish, self._finish_pole, self._finish_txt):
-            art.set_visible(show_fin)
-        if show_fin:
-            uf = goal - x
-            self._finish.set_extent((uf, uf + 0.3, -0.6, 0))
-            top = self._track.get_ylim()[1]
-            self._finish_pole.set_data([uf, uf], [0, top - 0.25])
-            self._finish_txt.set_x(uf)
-
-        w = self._hill_u + x / 3.0
-        h = 0.32 + 0.14 * np.sin(w / 2.3) + 0.08 * np.sin(w / 0.9 + 1.0)
-        self._hills.set_xy(np.vstack([np.column_stack([self._hill_u, h]),
-                                      [[self._hill_u[-1], 0.0], [self._hill_u[0], 0.0]]]))
-
-        # wheels: front rolls with x; back turns with omega_b when given (shows spin)
-        if omega_b is None or self._t_prev is None or not t > self._t_prev:
-            self._phi_b = x / self.R
-        elif math.isfinite(omega_b):
-            self._phi_b += omega_b * (t - self._t_prev)
-        self._t_prev = t
-        for line, uc, phi in ((self._spokes[0], _U_BACK, self._phi_b),
-                              (self._spokes[1], _U_FRONT, x / self.R)):
-            a = -phi + np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])  # clockwise going +x
-            r = 0.7 * _R_DRAW
-            us = np.column_stack([uc + 0 * a, uc + r * np.cos(a), np.full(3, np.nan)]).ravel()
-            ys = np.column_stack([_R_DRAW + 0 * a, _R_DRAW + r * np.sin(a),
-                                  np.full(3, np.nan)]).ravel()
-            line.set_data(us, ys)
-
-        # read-outs
-        self._t_speed.set_text(_fmt(None if v is None else 3.6 * v, ".1f"))
-        self._vals["I"].set_text(_fmt(I, ".1f", " A"))
-        self._vals["E"].set_text(_fmt(E, ".2f", " Wh"))
-        self._vals["slip"].set_text(_fmt(None if slip_b is None else 100 * slip_b, ".1f", " %"))
-        for key, val, full, spec, unit in (("V", V, V_max, ".1f", " V"),
-                                           ("M", M, M_max, ".0f", " N·m")):
-            text, bar = self._gauges[key]
-            text.set_text(_fmt(val, spec, unit))
-            f = val / full if val is not None and math.isfinite(val) else 0.0
-            bar.set_width(min(max(f, 0.0), 1.0))
-
-    # ------------------------------------------------------------------ circuit
-    def _build_circuit(self, Figure, FigureCanvasAgg, patches, Line2D):
-        tr = self.track
-        W, H, dpi = self.width, self.height, 100.0
-        self._fig = fig = Figure(figsize=(W / dpi, H / dpi), dpi=dpi, facecolor="white")
-        self._canvas = FigureCanvasAgg(fig)
-        self._dynamic = []
-        dyn = self._dyn
-        s = min(W / 600.0, H / 300.0)   # font scale
-        lw = max(1.0, s)
-        txt = {"color": _TEXT_C, "transform": fig.transFigure, "va": "center"}
-
-        # header: format | lap | time, then a progress bar (distance, else time)
-        self._t_format = dyn(fig.text(0.015, 0.955, "", ha="left", fontsize=10 * s,
-                                      fontweight="bold", **txt))
-        self._t_lap = dyn(fig.text(0.50, 0.955, "", ha="center", fontsize=10 * s,
-                                   fontweight="bold", **txt))
-        self._t_time = dyn(fig.text(0.985, 0.955, "", ha="right", fontsize=10 * s, **txt))
+    def _progress_bar(self, fig, patches):
+        """The thin bar under the header: distance to the goal, else time to the limit."""
         pax = fig.add_axes((0.015, 0.895, 0.97, 0.014))
         pax.set_axis_off()
         pax.set_xlim(0, 1)
         pax.set_ylim(0, 1)
-        self._prog_bg = dyn(pax.add_patch(patches.Rectangle((0, 0), 1, 1, color=_RULE_C, lw=0)))
-        self._prog = dyn(pax.add_patch(patches.Rectangle((0, 0), 0, 1, color=_TRAIL_C, lw=0)))
+        self._prog_bg = self._dyn(pax.add_patch(patches.Rectangle((0, 0), 1, 1, color=_RULE_C,
+                                                                  lw=0)))
+        self._prog = self._dyn(pax.add_patch(patches.Rectangle((0, 0), 0, 1, color=_TRAIL_C,
+                                                               lw=0)))
 
-        # top view, north up, the same scale on both axes (limits set from the pixel box)
-        ax = fig.add_axes(_MAP_BOX)
-        ax.set_axis_off()
-        bw, bh = _MAP_BOX[2] * W, _MAP_BOX[3] * H            # box [px]
-        e, n = tr.east, tr.north
-        margin = 12.0 * s                                      # [px] for the road and car
-        de, dn = float(np.ptp(e)), float(np.ptp(n))
-        ppm = min((bw - 2 * margin) / max(de, 1e-9), (bh - 2 * margin) / max(dn, 1e-9))
-        ce, cn = 0.5 * (e.min() + e.max()), 0.5 * (n.min() + n.max())
-        ax.set_xlim(ce - 0.5 * bw / ppm, ce + 0.5 * bw / ppm)
-        ax.set_ylim(cn - 0.5 * bh / ppm, cn + 0.5 * bh / ppm)
-        road = {"solid_capstyle": "round", "solid_joinstyle": "round"}
-        ax.add_line(Line2D(e, n, color=_ROAD, lw=5.5 * s, zorder=1, **road))
-        ax.add_line(Line2D(e, n, color="#f4f4f4", lw=0.5 * s, ls=(0, (3, 3)), zorder=2))
-        # lap (start / finish) line across the road, and an arrow for the direction of travel
-        h0 = float(tr.heading[0])
-        half = 6.0 * s / ppm
-        across = ([e[0] - half * math.sin(h0), e[0] + half * math.sin(h0)],
-                  [n[0] + half * math.cos(h0), n[0] - half * math.cos(h0)])
-        ax.add_line(Line2D(*across, color="#111", lw=3.2 * s, zorder=3))
-        ax.add_line(Line2D(*across, color="white", lw=1.6 * s, zorder=3))
-        sa = np.array([0.03, 0.03 + 30.0 * s / ppm / tr.length]) * tr.length
-        sa = np.clip(sa, 0.0, tr.length)
-        ha = np.interp(sa, tr.s, tr.heading)
-        off = 11.0 * s / ppm                                   # left of the road [m]
-        ea = np.interp(sa, tr.s, e) - off * np.sin(ha)
-        na = np.interp(sa, tr.s, n) + off * np.cos(ha)
-        ax.annotate("", xy=(ea[1], na[1]), xytext=(ea[0], na[0]), zorder=3,
-                    arrowprops={"arrowstyle": "-|>", "color": _DIM_C, "lw": lw,
-                                "shrinkA": 0, "shrinkB": 0, "mutation_scale": 8 * s})
-        self._trail = dyn(ax.add_line(Line2D([], [], color=_TRAIL_C, lw=2.2 * s, zorder=4,
-                                             **road)))
-        self._car = dyn(ax.add_patch(patches.Polygon(np.zeros((4, 2)), closed=True, fc=_BODY_C,
-                                                     ec="white", lw=0.8 * s, zorder=6)))
-        L = _CAR_PX * s / ppm                                   # car marker [m], nose first
-        self._car_shape = np.array([(0.6, 0.0), (-0.4, 0.42), (-0.2, 0.0), (-0.4, -0.42)]) * L
-
-        # elevation profile z(s) over the lap
-        pax = self._profile = fig.add_axes(_PROFILE_BOX)
-        z0, z1 = float(tr.z.min()), float(tr.z.max())
-        rng = max(z1 - z0, 0.5)
-        self._z_lo = z0 - 0.12 * rng
-        pax.set_xlim(0.0, tr.length)
-        pax.set_ylim(self._z_lo, z1 + 0.25 * rng)
-        pax.fill_between(tr.s, tr.z, self._z_lo, color="#c3dbc9", lw=0)
-        pax.plot(tr.s, tr.z, color="#5b6b3a", lw=lw)
-        pax.tick_params(labelsize=7 * s, length=2 * s, pad=1.5 * s, colors=_DIM_C)
-        for side in ("top", "right"):
-            pax.spines[side].set_visible(False)
-        for side in ("left", "bottom"):
-            pax.spines[side].set_color("#b8bfc6")
-        fig.text(_PROFILE_BOX[0], _PROFILE_BOX[1] + _PROFILE_BOX[3] + 0.03,
-                 "elevation z [m] along the lap s [m]", ha="left", fontsize=7.5 * s,
-                 color=_DIM_C, transform=fig.transFigure, va="center")
-        self._prof_line = dyn(pax.add_line(Line2D([], [], color=_BODY_C, lw=0.8 * s, ls=":",
-                                                  zorder=4)))
-        self._prof_dot = dyn(pax.add_line(Line2D([], [], marker="o", ms=5 * s, ls="none",
-                                                 mfc=_BODY_C, mec="white", mew=0.8 * s,
-                                                 zorder=5)))
-        self._t_s = dyn(fig.text(_PROFILE_BOX[0] + _PROFILE_BOX[2],
-                                 _PROFILE_BOX[1] + _PROFILE_BOX[3] + 0.03, "", ha="right",
-                                 fontsize=7.5 * s, color=_TEXT_C, transform=fig.transFigure,
-                                 va="center"))
-
-        # read-outs: speed, then one row per value (time left and wind only when given)
-        big = {"transform": fig.transFigure, "va": "baseline", "color": _TEXT_C}
-        x0, x1 = 0.645, 0.985
-        fig.add_artist(Line2D([0.625, 0.625], [0.04, 0.86], color=_RULE_C, lw=lw,
-                              transform=fig.transFigure))
-        fig.text(x0, 0.80, "speed", ha="left", fontsize=8 * s, **big | {"color": _DIM_C})
-        self._t_speed = dyn(fig.text(0.845, 0.65, "", ha="right", fontsize=24 * s,
-                                     fontweight="bold", **big))
-        fig.text(0.855, 0.65, "km/h", ha="left", fontsize=10 * s, **big | {"color": _DIM_C})
-        self._vals, self._labs = {}, {}
-        rows = (("I", "current"), ("V", "voltage"), ("E", "energy"), ("left", "time left"),
-                ("wind", "wind"))
-        for (key, label), y in zip(rows, (0.51, 0.41, 0.31, 0.21, 0.11)):
-            lab = fig.text(x0, y, label, ha="left", fontsize=8 * s, **big | {"color": _DIM_C})
-            if key in ("left", "wind"):
-                self._labs[key] = dyn(lab)
-            self._vals[key] = dyn(fig.text(x1, y, "", ha="right", fontsize=11 * s,
-                                           fontweight="bold", **big))
-        self._canvas.draw()     # static parts only: animated artists are skipped
-        self._bg = self._canvas.copy_from_bbox(fig.bbox)
-
-    def _update_circuit(self, readout):
-        tr = self.track
-        t, x = _checked(readout, REQUIRED_KEYS_TRACK)
-        s = _lap_position(tr, readout)
-        v, I, V, E = (_num(readout, k) for k in ("v", "I", "V", "E_batt_Wh"))
-        goal, t_lim = _num(readout, "distance_goal"), _num(readout, "time_limit")
-        goal = goal if goal is not None and math.isfinite(goal) and goal > 0 else None
-        t_lim = t_lim if t_lim is not None and math.isfinite(t_lim) and t_lim > 0 else None
-        wind = _num(readout, "wind_head")
-
-        # header
-        self._t_format.set_text(str(readout.get("format") or ""))
-        self._t_lap.set_text(_lap_text(readout))
-        self._t_time.set_text(f"t  {t:.1f} s" + (f" / {t_lim:g} s" if t_lim else ""))
+    def _set_progress(self, t, x, goal, t_lim):
         frac = x / goal if goal else (t / t_lim if t_lim else None)
         self._prog.set_visible(frac is not None)
         self._prog_bg.set_visible(frac is not None)
         if frac is not None:
             self._prog.set_width(min(max(frac, 0.0), 1.0))
 
-        # the car on the map, the lap so far behind it, and its place on the profile
-        e, n = np.interp(s, tr.s, tr.east), np.interp(s, tr.s, tr.north)
-        h = np.interp(s, tr.s, tr.heading)
-        i = int(np.searchsorted(tr.s, s, side="right"))
-        self._trail.set_data(np.append(tr.east[:i], e), np.append(tr.north[:i], n))
-        rot = np.array([[math.cos(h), math.sin(h)], [-math.sin(h), math.cos(h)]])
-        self._car.set_xy(self._car_shape @ rot + (e, n))
-        z = float(np.interp(s, tr.s, tr.z))
-        self._prof_dot.set_data([s], [z])
-        self._prof_line.set_data([s, s], [self._z_lo, z])
-        self._t_s.set_text(f"s  {s:.0f} / {tr.length:.0f} m")
-
-        # read-outs
-        self._t_speed.set_text(_fmt(None if v is None else 3.6 * v, ".1f"))
-        self._vals["I"].set_text(_fmt(I, ".1f", " A"))
-        self._vals["V"].set_text(_fmt(V, ".1f", " V"))
-        self._vals["E"].set_text(_fmt(E, ".2f", " Wh"))
-        for key, text in (("left", None if t_lim is None else _fmt(t_lim - t, ".1f", " s")),
-                          ("wind", None if wind is None else _wind_text(wind))):
-            self._labs[key].set_visible(text is not None)
-            self._vals[key].set_visible(text is not None)
-            self._vals[key].set_text(text or "")
-
+    # ------------------------------------------------------------------ frames
     def _frame(self):
         self._canvas.restore_region(self._bg)
         renderer = self._canvas.get_renderer()
@@ -649,6 +352,323 @@ class Renderer:
         self._fig = self._canvas = None
 
 
+class SideViewRenderer(Renderer):
+    """The side view of a straight: the car with turning wheels on a road that scrolls under
+    it, the finish line when near, and gauges for speed, current, energy, slip, voltage and
+    brake torque. Made by ``Renderer(...)`` without a track."""
+
+    def __init__(self, *args, **kwargs):
+        self._phi_b = 0.0            # back-wheel angle integrated from omega_b [rad]
+        self._t_prev = None
+        super().__init__(*args, **kwargs)
+
+    def _build(self, fig, patches, Line2D):
+        W, H = self.width, self.height
+        dyn = self._dyn
+        s = min(W / 600.0, H / 300.0)   # font scale
+        txt = {"color": _TEXT_C, "transform": fig.transFigure, "va": "center"}
+
+        # header: format | time | distance, then a progress bar
+        self._t_format = dyn(fig.text(0.015, 0.955, "", ha="left", fontsize=10 * s,
+                                      fontweight="bold", **txt))
+        self._t_time = dyn(fig.text(0.50, 0.955, "", ha="center", fontsize=10 * s, **txt))
+        self._t_dist = dyn(fig.text(0.985, 0.955, "", ha="right", fontsize=10 * s, **txt))
+        self._progress_bar(fig, patches)
+
+        # track: world u = x_world - x, so the car stays put and the world scrolls
+        ax = self._track = fig.add_axes((0.0, 0.38, 1.0, 0.48))
+        ax.set_axis_off()
+        u0 = -_VIEW_BEHIND * self.view_width
+        ax.set_xlim(u0, u0 + self.view_width)
+        ppm = W / self.view_width                       # px per m
+        y_top = 0.48 * H / ppm - 0.6
+        ax.set_ylim(-0.6, y_top)
+        ax.add_patch(patches.Rectangle((u0, 0), self.view_width, y_top, color=_SKY, lw=0))
+        ax.add_patch(patches.Rectangle((u0, -0.08), self.view_width, 0.08, color=_GRASS, lw=0))
+        ax.add_patch(patches.Rectangle((u0, -0.6), self.view_width, 0.52, color=_ROAD, lw=0))
+        self._u0 = u0
+        # distant hills scroll at a third of the speed: a cue of depth and motion
+        self._hill_u = np.linspace(u0, u0 + self.view_width, 121)
+        self._hills = dyn(ax.add_patch(patches.Polygon(np.zeros((123, 2)), closed=True,
+                                                       fc="#c3dbc9", ec="none", zorder=1)))
+        lw = max(1.0, s)
+        self._minor = dyn(ax.add_line(Line2D([], [], color="#c9ced4", lw=lw)))
+        self._major = dyn(ax.add_line(Line2D([], [], color="#f4f4f4", lw=2 * lw)))
+        n_lab = int(self.view_width // 10) + 2
+        self._labels = [dyn(ax.text(0, -0.42, "", ha="right", va="center", color="white",
+                                    fontsize=8 * s, visible=False)) for _ in range(n_lab)]
+        # finish: checkered band on the road and a banner
+        checker = np.indices((6, 2)).sum(0) % 2
+        self._finish = dyn(ax.imshow(checker, cmap="gray", vmin=0, vmax=1,
+                                     extent=(0, 0.3, -0.6, 0), interpolation="nearest",
+                                     zorder=3, visible=False))
+        self._finish_pole = dyn(ax.add_line(Line2D([], [], color="#222", lw=1.5 * lw,
+                                                   zorder=3)))
+        banner = {"boxstyle": "square,pad=0.25", "fc": "#222", "ec": "none"}
+        self._finish_txt = dyn(ax.text(0, y_top - 0.25, "FINISH", ha="center", va="center",
+                                       fontsize=8 * s, fontweight="bold", color="white",
+                                       zorder=4, bbox=banner, visible=False))
+        # car: static, but drawn each frame so that it covers the finish pole
+        # when passing it; then the turning spokes
+        dyn(ax.add_patch(patches.Polygon(_BODY, closed=True, fc=_BODY_C, ec="#7a0a1c",
+                                         lw=lw, zorder=5)))
+        dyn(ax.add_patch(patches.Polygon(_CANOPY, closed=True, fc=_CANOPY_C, ec="none",
+                                         zorder=6)))
+        for uc in (_U_BACK, _U_FRONT):
+            dyn(ax.add_patch(patches.Circle((uc, _R_DRAW), _R_DRAW, fc=_TYRE_C, ec="none",
+                                            zorder=7)))
+            dyn(ax.add_patch(patches.Circle((uc, _R_DRAW), 0.72 * _R_DRAW, fc="#9aa3ad",
+                                            ec="none", zorder=7)))
+        self._spokes = [dyn(ax.add_line(Line2D([], [], color="#2b2f33", lw=1.6 * lw,
+                                               solid_capstyle="round", zorder=8)))
+                        for _ in range(2)]
+
+        # read-outs
+        big = {"transform": fig.transFigure, "va": "baseline", "color": _TEXT_C}
+        self._t_speed = dyn(fig.text(0.175, 0.15, "", ha="right", fontsize=24 * s,
+                                     fontweight="bold", **big))
+        fig.text(0.185, 0.15, "km/h", ha="left", fontsize=10 * s, **big | {"color": _DIM_C})
+        fig.text(0.015, 0.29, "speed", ha="left", fontsize=8 * s, **big | {"color": _DIM_C})
+        rows = (0.27, 0.16, 0.05)
+        self._vals = {}
+        for (key, label), y in zip((("I", "current"), ("E", "energy"), ("slip", "slip")), rows):
+            fig.text(0.29, y, label, ha="left", fontsize=8 * s, color=_DIM_C,
+                     transform=fig.transFigure, va="baseline")
+            self._vals[key] = dyn(fig.text(0.56, y, "", ha="right", fontsize=11 * s,
+                                           fontweight="bold", **big))
+        # bar gauges for V and brake
+        self._gauges = {}
+        gx, gw = 0.61, 0.37
+        for key, label, color, y in (("V", "voltage", "#2e9c5a", 0.25),
+                                     ("M", "brake", "#d1495b", 0.08)):
+            fig.text(gx, y + 0.045, label, ha="left", fontsize=8 * s, color=_DIM_C,
+                     transform=fig.transFigure, va="baseline")
+            val = dyn(fig.text(gx + gw, y + 0.045, "", ha="right", fontsize=11 * s,
+                               fontweight="bold", **big))
+            gax = fig.add_axes((gx, y, gw, 0.03))
+            gax.set_axis_off()
+            gax.set_xlim(0, 1)
+            gax.set_ylim(0, 1)
+            gax.add_patch(patches.Rectangle((0, 0), 1, 1, color="#e3e7eb", lw=0))
+            bar = dyn(gax.add_patch(patches.Rectangle((0, 0), 0, 1, color=color, lw=0)))
+            self._gauges[key] = (val, bar)
+
+        fig.add_artist(Line2D([0.275, 0.275], [0.03, 0.33], color="#e3e7eb", lw=lw,
+                              transform=fig.transFigure))
+        fig.add_artist(Line2D([0.595, 0.595], [0.03, 0.33], color="#e3e7eb", lw=lw,
+                              transform=fig.transFigure))
+
+    def _update(self, readout):
+        t, x = _checked(readout)
+        v, I, V = _num(readout, "v"), _num(readout, "I"), _num(readout, "V")
+        M, E = _num(readout, "M_brake"), _num(readout, "E_batt_Wh")
+        goal, t_lim = _goal_and_limit(readout)
+        omega_b, slip_b = _num(readout, "omega_b"), _num(readout, "slip_b")
+        V_max = _num(readout, "V_max") or self.V_max
+        M_max = _num(readout, "M_brake_max") or self.M_brake_max
+
+        # header
+        self._t_format.set_text(str(readout.get("format") or ""))
+        self._t_time.set_text(f"t  {t:.2f} s" + (f" / {t_lim:g} s" if t_lim else ""))
+        self._t_dist.set_text(f"x  {x:.1f} m" + (f" / {goal:g} m" if goal else ""))
+        self._set_progress(t, x, goal, t_lim)
+
+        # world scrolls under the car
+        lo, hi = x + self._u0, x + self._u0 + self.view_width
+        m = np.arange(math.floor(lo), math.ceil(hi) + 1, dtype=float)
+        self._minor.set_data(_segments(m - x, 0.0, -0.12))
+        maj = np.arange(math.ceil(lo / 10) * 10, hi + 10, 10.0)
+        self._major.set_data(_segments(maj - x, 0.0, -0.28))
+        for i, lab in enumerate(self._labels):
+            if i < len(maj):
+                lab.set_position((maj[i] - x - 0.12, -0.42))
+                lab.set_text(f"{maj[i]:.0f} m")
+            lab.set_visible(i < len(maj))
+        show_fin = goal is not None and lo - 1 < goal < hi + 1
+        for art in (self._finish, self._finish_pole, self._finish_txt):
+            art.set_visible(show_fin)
+        if show_fin:
+            uf = goal - x
+            self._finish.set_extent((uf, uf + 0.3, -0.6, 0))
+            top = self._track.get_ylim()[1]
+            self._finish_pole.set_data([uf, uf], [0, top - 0.25])
+            self._finish_txt.set_x(uf)
+
+        w = self._hill_u + x / 3.0
+        h = 0.32 + 0.14 * np.sin(w / 2.3) + 0.08 * np.sin(w / 0.9 + 1.0)
+        self._hills.set_xy(np.vstack([np.column_stack([self._hill_u, h]),
+                                      [[self._hill_u[-1], 0.0], [self._hill_u[0], 0.0]]]))
+
+        # wheels: front rolls with x; back turns with omega_b when given (shows spin)
+        if omega_b is None or self._t_prev is None or not t > self._t_prev:
+            self._phi_b = x / self.R
+        elif math.isfinite(omega_b):
+            self._phi_b += omega_b * (t - self._t_prev)
+        self._t_prev = t
+        for line, uc, phi in ((self._spokes[0], _U_BACK, self._phi_b),
+                              (self._spokes[1], _U_FRONT, x / self.R)):
+            a = -phi + np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])  # clockwise going +x
+            r = 0.7 * _R_DRAW
+            us = np.column_stack([uc + 0 * a, uc + r * np.cos(a), np.full(3, np.nan)]).ravel()
+            ys = np.column_stack([_R_DRAW + 0 * a, _R_DRAW + r * np.sin(a),
+                                  np.full(3, np.nan)]).ravel()
+            line.set_data(us, ys)
+
+        # read-outs
+        self._t_speed.set_text(_fmt(None if v is None else 3.6 * v, ".1f"))
+        self._vals["I"].set_text(_fmt(I, ".1f", " A"))
+        self._vals["E"].set_text(_fmt(E, ".2f", " Wh"))
+        self._vals["slip"].set_text(_fmt(None if slip_b is None else 100 * slip_b, ".1f", " %"))
+        for key, val, full, spec, unit in (("V", V, V_max, ".1f", " V"),
+                                           ("M", M, M_max, ".0f", " N·m")):
+            text, bar = self._gauges[key]
+            text.set_text(_fmt(val, spec, unit))
+            f = val / full if val is not None and math.isfinite(val) else 0.0
+            bar.set_width(min(max(f, 0.0), 1.0))
+
+
+class CircuitRenderer(Renderer):
+    """The circuit view: a top view of the track with the car and the lap driven so far, the
+    elevation profile z(s) with the car on it, and the read-outs. Made by ``Renderer(...)``
+    with a track; the readout needs s_lap."""
+
+    def _build(self, fig, patches, Line2D):
+        tr = self.track
+        W, H = self.width, self.height
+        dyn = self._dyn
+        s = min(W / 600.0, H / 300.0)   # font scale
+        lw = max(1.0, s)
+        txt = {"color": _TEXT_C, "transform": fig.transFigure, "va": "center"}
+
+        # header: format | lap | time, then a progress bar (distance, else time)
+        self._t_format = dyn(fig.text(0.015, 0.955, "", ha="left", fontsize=10 * s,
+                                      fontweight="bold", **txt))
+        self._t_lap = dyn(fig.text(0.50, 0.955, "", ha="center", fontsize=10 * s,
+                                   fontweight="bold", **txt))
+        self._t_time = dyn(fig.text(0.985, 0.955, "", ha="right", fontsize=10 * s, **txt))
+        self._progress_bar(fig, patches)
+
+        # top view, north up, the same scale on both axes (limits set from the pixel box)
+        ax = fig.add_axes(_MAP_BOX)
+        ax.set_axis_off()
+        bw, bh = _MAP_BOX[2] * W, _MAP_BOX[3] * H            # box [px]
+        e, n = tr.east, tr.north
+        margin = 12.0 * s                                      # [px] for the road and car
+        de, dn = float(np.ptp(e)), float(np.ptp(n))
+        ppm = min((bw - 2 * margin) / max(de, 1e-9), (bh - 2 * margin) / max(dn, 1e-9))
+        ce, cn = 0.5 * (e.min() + e.max()), 0.5 * (n.min() + n.max())
+        ax.set_xlim(ce - 0.5 * bw / ppm, ce + 0.5 * bw / ppm)
+        ax.set_ylim(cn - 0.5 * bh / ppm, cn + 0.5 * bh / ppm)
+        road = {"solid_capstyle": "round", "solid_joinstyle": "round"}
+        ax.add_line(Line2D(e, n, color=_ROAD, lw=5.5 * s, zorder=1, **road))
+        ax.add_line(Line2D(e, n, color="#f4f4f4", lw=0.5 * s, ls=(0, (3, 3)), zorder=2))
+        # lap (start / finish) line across the road, and an arrow for the direction of travel
+        h0 = float(tr.heading[0])
+        half = 6.0 * s / ppm
+        across = ([e[0] - half * math.sin(h0), e[0] + half * math.sin(h0)],
+                  [n[0] + half * math.cos(h0), n[0] - half * math.cos(h0)])
+        ax.add_line(Line2D(*across, color="#111", lw=3.2 * s, zorder=3))
+        ax.add_line(Line2D(*across, color="white", lw=1.6 * s, zorder=3))
+        sa = np.array([0.03, 0.03 + 30.0 * s / ppm / tr.length]) * tr.length
+        sa = np.clip(sa, 0.0, tr.length)
+        ha = np.interp(sa, tr.s, tr.heading)
+        off = 11.0 * s / ppm                                   # left of the road [m]
+        ea = np.interp(sa, tr.s, e) - off * np.sin(ha)
+        na = np.interp(sa, tr.s, n) + off * np.cos(ha)
+        ax.annotate("", xy=(ea[1], na[1]), xytext=(ea[0], na[0]), zorder=3,
+                    arrowprops={"arrowstyle": "-|>", "color": _DIM_C, "lw": lw,
+                                "shrinkA": 0, "shrinkB": 0, "mutation_scale": 8 * s})
+        self._trail = dyn(ax.add_line(Line2D([], [], color=_TRAIL_C, lw=2.2 * s, zorder=4,
+                                             **road)))
+        self._car = dyn(ax.add_patch(patches.Polygon(np.zeros((4, 2)), closed=True, fc=_BODY_C,
+                                                     ec="white", lw=0.8 * s, zorder=6)))
+        L = _CAR_PX * s / ppm                                   # car marker [m], nose first
+        self._car_shape = np.array([(0.6, 0.0), (-0.4, 0.42), (-0.2, 0.0), (-0.4, -0.42)]) * L
+
+        # elevation profile z(s) over the lap
+        pax = self._profile = fig.add_axes(_PROFILE_BOX)
+        z0, z1 = float(tr.z.min()), float(tr.z.max())
+        rng = max(z1 - z0, 0.5)
+        self._z_lo = z0 - 0.12 * rng
+        pax.set_xlim(0.0, tr.length)
+        pax.set_ylim(self._z_lo, z1 + 0.25 * rng)
+        pax.fill_between(tr.s, tr.z, self._z_lo, color="#c3dbc9", lw=0)
+        pax.plot(tr.s, tr.z, color="#5b6b3a", lw=lw)
+        pax.tick_params(labelsize=7 * s, length=2 * s, pad=1.5 * s, colors=_DIM_C)
+        for side in ("top", "right"):
+            pax.spines[side].set_visible(False)
+        for side in ("left", "bottom"):
+            pax.spines[side].set_color("#b8bfc6")
+        fig.text(_PROFILE_BOX[0], _PROFILE_BOX[1] + _PROFILE_BOX[3] + 0.03,
+                 "elevation z [m] along the lap s [m]", ha="left", fontsize=7.5 * s,
+                 color=_DIM_C, transform=fig.transFigure, va="center")
+        self._prof_line = dyn(pax.add_line(Line2D([], [], color=_BODY_C, lw=0.8 * s, ls=":",
+                                                  zorder=4)))
+        self._prof_dot = dyn(pax.add_line(Line2D([], [], marker="o", ms=5 * s, ls="none",
+                                                 mfc=_BODY_C, mec="white", mew=0.8 * s,
+                                                 zorder=5)))
+        self._t_s = dyn(fig.text(_PROFILE_BOX[0] + _PROFILE_BOX[2],
+                                 _PROFILE_BOX[1] + _PROFILE_BOX[3] + 0.03, "", ha="right",
+                                 fontsize=7.5 * s, color=_TEXT_C, transform=fig.transFigure,
+                                 va="center"))
+
+        # read-outs: speed, then one row per value (time left and wind only when given)
+        big = {"transform": fig.transFigure, "va": "baseline", "color": _TEXT_C}
+        x0, x1 = 0.645, 0.985
+        fig.add_artist(Line2D([0.625, 0.625], [0.04, 0.86], color=_RULE_C, lw=lw,
+                              transform=fig.transFigure))
+        fig.text(x0, 0.80, "speed", ha="left", fontsize=8 * s, **big | {"color": _DIM_C})
+        self._t_speed = dyn(fig.text(0.845, 0.65, "", ha="right", fontsize=24 * s,
+                                     fontweight="bold", **big))
+        fig.text(0.855, 0.65, "km/h", ha="left", fontsize=10 * s, **big | {"color": _DIM_C})
+        self._vals, self._labs = {}, {}
+        rows = (("I", "current"), ("V", "voltage"), ("E", "energy"), ("left", "time left"),
+                ("wind", "wind"))
+        for (key, label), y in zip(rows, (0.51, 0.41, 0.31, 0.21, 0.11)):
+            lab = fig.text(x0, y, label, ha="left", fontsize=8 * s, **big | {"color": _DIM_C})
+            if key in ("left", "wind"):
+                self._labs[key] = dyn(lab)
+            self._vals[key] = dyn(fig.text(x1, y, "", ha="right", fontsize=11 * s,
+                                           fontweight="bold", **big))
+
+    def _update(self, readout):
+        tr = self.track
+        t, x = _checked(readout, REQUIRED_KEYS_TRACK)
+        s = _lap_position(tr, readout)
+        v, I, V, E = (_num(readout, k) for k in ("v", "I", "V", "E_batt_Wh"))
+        goal, t_lim = _goal_and_limit(readout)
+        wind = _num(readout, "wind_head")
+
+        # header
+        self._t_format.set_text(str(readout.get("format") or ""))
+        self._t_lap.set_text(_lap_text(readout))
+        self._t_time.set_text(f"t  {t:.1f} s" + (f" / {t_lim:g} s" if t_lim else ""))
+        self._set_progress(t, x, goal, t_lim)
+
+        # the car on the map, the lap so far behind it, and its place on the profile
+        e, n = np.interp(s, tr.s, tr.east), np.interp(s, tr.s, tr.north)
+        h = np.interp(s, tr.s, tr.heading)
+        i = int(np.searchsorted(tr.s, s, side="right"))
+        self._trail.set_data(np.append(tr.east[:i], e), np.append(tr.north[:i], n))
+        rot = np.array([[math.cos(h), math.sin(h)], [-math.sin(h), math.cos(h)]])
+        self._car.set_xy(self._car_shape @ rot + (e, n))
+        z = float(np.interp(s, tr.s, tr.z))
+        self._prof_dot.set_data([s], [z])
+        self._prof_line.set_data([s, s], [self._z_lo, z])
+        self._t_s.set_text(f"s  {s:.0f} / {tr.length:.0f} m")
+
+        # read-outs
+        self._t_speed.set_text(_fmt(None if v is None else 3.6 * v, ".1f"))
+        self._vals["I"].set_text(_fmt(I, ".1f", " A"))
+        self._vals["V"].set_text(_fmt(V, ".1f", " V"))
+        self._vals["E"].set_text(_fmt(E, ".2f", " Wh"))
+        for key, text in (("left", None if t_lim is None else _fmt(t_lim - t, ".1f", " s")),
+                          ("wind", None if wind is None else _wind_text(wind))):
+            self._labs[key].set_visible(text is not None)
+            self._vals[key].set_visible(text is not None)
+            self._vals[key].set_text(text or "")
+
+
 class TextRenderer:
     """"human" without a window: a one-line read-out per frame on stdout (or ``stream``).
 
@@ -746,6 +766,14 @@ def _check_track(track):
                         "mvm_env.track.Track, e.g. mvm_env.track.builtin('silesia_ring_2025') "
                         "or mvm_env.track.get_track(name_or_file), or None for the side view")
     return track
+
+
+def _goal_and_limit(readout):
+    """(distance_goal, time_limit) of a readout; inf / nan / <= 0 mean none, like None."""
+    goal, t_lim = _num(readout, "distance_goal"), _num(readout, "time_limit")
+    goal = goal if goal is not None and math.isfinite(goal) and goal > 0 else None
+    t_lim = t_lim if t_lim is not None and math.isfinite(t_lim) and t_lim > 0 else None
+    return goal, t_lim
 
 
 def _lap_position(track, readout):

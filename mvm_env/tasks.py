@@ -67,8 +67,9 @@ Why the weights rank policies the way the race does (G = return):
   reward-to-go is w_p (1 - x/D) + w_f - w_t (t_f - t)/T - w_E (E_f - E)/E_s
   > w_f,base - w_t >= 0 (w_f,base >= w_t in every format), so crossing the line is always
   worth more than stopping short. The race time limit is a rule (``terminated``, observable
-  through "time remaining"); truncation only ever comes from registration's
-  ``max_episode_steps``, set above the limit.
+  through "time remaining"); the ids register no ``max_episode_steps``, so truncation only
+  comes from a step counter the user asks for (a TimeLimit, ``mvm_env.make``, the vector
+  env's), which ``mvm_env.make`` and the vector env set above the limit.
 * Standing still never pays: it earns r = 0 (Eco, TimeTrial, EnergyBudget) or r < 0
   (Sprint) every step and finishes nothing (Sprint, Eco: -w_dnf at the limit). It is the
   worst possible policy in Sprint (G = -w_t - w_dnf), TimeTrial and EnergyBudget (G = 0),
@@ -707,3 +708,92 @@ def dnf_reason(code) -> str | None:
     if code == DNF_STOP:
         return MISSED_STOP
     return FAULT_NAMES.get(int(code), f"fault {int(code)}")
+
+
+# --- the tables of docs/env.md (tests/test_docs_tables.py keeps the page equal to them) ------
+def format_table(control_dt: float = 0.1, version: str = "v3") -> str:
+    """The race formats (``FORMATS``) as a Markdown table: id, goal, time limit, budget, ranked
+    by. A circuit's limit is the pace rule's on its own track, rounded down to a whole control
+    step of ``control_dt`` [s] (the env's default); ``version`` is that of the registered ids."""
+    rows = [("id", "goal", "time limit", "budget", "ranked by")]
+    for name, f in FORMATS.items():
+        c = f.circuit
+        if c is None:
+            goal = "-" if f.distance is None else f"{f.distance:g} m"
+            limit = f"{f.time_limit:g} s"
+            if f.min_avg_speed is not None:
+                limit += f" ({3.6 * f.min_avg_speed:g} km/h average)"
+        else:
+            goal = f"{c.laps} lap{'s' if c.laps > 1 else ''} of `{c.track}`"
+            if c.stop_zone is not None:
+                goal += f", a full stop in {c.stop_zone[0]:g}-{c.stop_zone[1]:g} m every lap"
+            n = math.floor(c.laps * c.pace_time / c.pace_laps / control_dt + 1e-9)
+            limit = f"{n * control_dt:g} s " + (
+                f"({c.pace_time / 60:g} min)" if c.laps == c.pace_laps else
+                f"({c.pace_time:g} s x {c.laps}/{c.pace_laps}, rounded down to the "
+                f"{control_dt:g} s step)")
+        budget = "-" if f.energy_budget_Wh is None else \
+            f"{f.energy_budget_Wh:g} Wh (supply cut when spent)"
+        ranked = {"time": f"time to {goal} (least)", "distance": "distance (most)",
+                  "energy": "battery energy to finish (least)"}[f.ranking]
+        if c is not None and c.stop_zone is not None:
+            ranked += "; late or a missed stop = DNF"
+        elif f.distance is not None or c is not None:
+            ranked += "; late = DNF"
+        rows.append((f"{name}-{version}", goal, limit, budget, ranked))
+    return _markdown(rows)
+
+
+def observation_table() -> str:
+    """The observation as a Markdown table: #, name, meaning, min, max, scale, unit (physical
+    value = obs x scale): the 13 entries of every format, then the circuit formats' own.
+    The current's and the motor speed's scales are given for the default car."""
+    from .params import CarParams     # the default car's numbers; only this helper needs them
+
+    car = CarParams()
+    R_total = car.motor.R_s + car.motor.R_r + car.battery.R_batt + car.battery.R_wire
+    I_s = car.battery.V_batt / R_total
+    om_s = car.powertrain.i12 * V_SCALE / car.tyre.R
+    E_ref = ", ".join(f"{n} {f.E_ref_Wh:g} Wh" for n, f in FORMATS.items()
+                      if f.circuit is None and f.energy_budget_Wh is None)
+    lap_Wh = Circuit().E_ref_lap_Wh
+    text = {
+        "v": ("speed", f"{V_SCALE:g} m/s"),
+        "x": ("distance covered", f"goal D, else x_ref ({FORMATS['TimeTrial'].x_ref:g} m)"),
+        "x_remaining": ("D - x (0 without a goal)", "as x"),
+        "t": ("time elapsed", "time limit T"),
+        "t_remaining": ("T - t", "T"),
+        "I": ("motor current", f"V_batt / R_total ({I_s:.0f} A)"),
+        "omega_motor": ("motor speed (i12 omega_b; a free rotor: its own)",
+                        f"i12 x {V_SCALE:g} m/s / R ({om_s:.0f} rad/s)"),
+        "slip_b": ("rear (driven) wheel slip", "1"),
+        "slip_f": ("front wheel slip", "1"),
+        "E_used": ("battery energy drawn",
+                   f"budget, else E_ref ({E_ref}; circuits {lap_Wh:g} Wh a lap)"),
+        "E_remaining": ("budget - E_used (0 without a budget)", "budget"),
+        "a_voltage": ("last action[0] (clipped)", "1"),
+        "a_brake": ("last action[1] (clipped)", "1"),
+        "lap": ("laps completed", "laps"),
+        "s_lap": ("distance into the lap", "lap length L"),
+        "t_lap": ("time since the lap line", "T / laps"),
+        "E_lap": ("battery energy drawn since the lap line", f"E_ref / laps ({lap_Wh:g} Wh)"),
+        "stop_due": ("a stop still required on this lap (1)", "1"),
+        "d_stop": ("stop zone start - position while a stop is due, else 0", "L"),
+        "coupled": ("the rotor drives the wheels (1); 0 while a freewheel has decoupled it", "1"),
+    }
+    for d in PREVIEW_M:
+        text[f"grade_{d:g}m"] = (f"road grade {d:g} m ahead", f"{GRADE_SCALE:g}")
+        text[f"kappa_{d:g}m"] = (f"curvature (> 0 left) {d:g} m ahead",
+                                 f"{KAPPA_SCALE:g} (radius {1 / KAPPA_SCALE:g} m)")
+    rows = [("#", "name", "meaning", "min", "max", "scale", "unit")]
+    for i, name in enumerate(CIRCUIT_OBS_NAMES):
+        meaning, scale = text[name]
+        rows.append((str(i), name, meaning, f"{CIRCUIT_OBS_LOW[i]:g}", f"{CIRCUIT_OBS_HIGH[i]:g}",
+                     scale, CIRCUIT_OBS_UNITS[i]))
+    return _markdown(rows)
+
+
+def _markdown(rows) -> str:
+    lines = ["| " + " | ".join(r) + " |" for r in rows]
+    lines.insert(1, "|" + "|".join("---" for _ in rows[0]) + "|")
+    return "\n".join(lines)

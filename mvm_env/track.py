@@ -700,137 +700,178 @@ def _parse_columns(label, header, header_line, rows, wanted: dict):
     return out, lines
 
 
-def _load_text(text: str, label: str, *, name, smoothing_m, path_smoothing_m, closed, ds,
-               source) -> Track:
+@dataclass(frozen=True)
+class _Table:
+    """A track file's header row and data rows, before the layout picks its columns."""
+
+    label: str
+    header: list          # column names as written
+    header_line: int
+    rows: list            # [(line number, cells)]
+    keys: list            # column names in lower case, without the unit
+    units: list           # the unit in brackets, lower case, or None
+
+    def find(self, candidates, role) -> int | None:
+        return _find(self.label, self.keys, self.header, candidates, role)
+
+    def columns(self) -> str:
+        return ", ".join(repr(h) for h in self.header)
+
+    def read(self, wanted: dict) -> tuple[dict, _Locator]:
+        """The wanted columns (key -> column index) as arrays, after checking their units."""
+        for key, j in wanted.items():
+            allowed = _UNITS.get(key)
+            if self.units[j] is not None and allowed is not None and self.units[j] not in allowed:
+                raise TrackError(f"{self.label}: line {self.header_line}, column "
+                                 f"'{self.header[j]}': unit {self.units[j]!r}; allowed: "
+                                 f"{', '.join(sorted(allowed))}")
+        cols, lines = _parse_columns(self.label, self.header, self.header_line, self.rows,
+                                     wanted)
+        loc = _Locator(self.label, lines, {k: self.header[j] for k, j in wanted.items()})
+        _check_count(loc, lines.size)
+        return cols, loc
+
+
+def _read_table(label: str, text: str) -> _Table:
     (header, header_line), rows, _ = _read_rows(label, text)
-    keys, units = zip(*(_split_unit(h) for h in header)) if header else ((), ())
-    keys, units = list(keys), list(units)
     if all(_numeric(h) for h in header if h):
         raise TrackError(f"{label}: line {header_line}: no header row (the first line is "
                          f"numbers: {', '.join(header[:4])}...); the first line must name the "
                          f"columns. Accepted: {ACCEPTED_HEADERS}")
+    split = [_split_unit(h) for h in header]
+    return _Table(label, header, header_line, rows, keys=[k for k, _ in split],
+                  units=[u for _, u in split])
 
-    def find(cands, role):
-        return _find(f"{label}", keys, header, cands, role)
 
-    # layout detection
-    wanted: dict[str, int] = {}
-    j = find(_SEM["dist"], "distance from the lap line")
-    if j is not None:
-        layout = "a"
-        wanted["dist"] = j
-        jz = find(_SEM["z"], "elevation")
-        jx, jy = find(_SEM["utmx"], "UTM x"), find(_SEM["utmy"], "UTM y")
-        jlon, jlat = find(_SEM["lon"], "longitude"), find(_SEM["lat"], "latitude")
-        missing = []
-        if jz is None:
-            missing.append("'Elevation (m)'")
-        if jx is not None and jy is not None:
-            wanted.update(z=jz, utmx=jx, utmy=jy)
-        elif jlon is not None and jlat is not None:
-            wanted.update(z=jz, lon=jlon, lat=jlat)
-        else:
-            missing.append("'UTMX' and 'UTMY' (or 'LongX' and 'LatY')")
-        if missing:
-            raise TrackError(f"{label}: line {header_line}: Shell Eco-marathon layout (column "
-                             f"'{header[j]}') without {' and '.join(missing)}; found columns "
-                             f"{', '.join(repr(h) for h in header)}")
-    else:
-        jlat, jlon = find(_LAT, "latitude"), find(_LON, "longitude")
-        if jlat is not None or jlon is not None:
-            layout = "b"
-            jalt = find(_ALT, "altitude")
-            if jlat is None or jlon is None or jalt is None:
-                need = [("latitude", jlat, _LAT), ("longitude", jlon, _LON),
-                        ("altitude", jalt, _ALT)]
-                miss = "; ".join(f"{role} ({'/'.join(c[:6])})" for role, jj, c in need
-                                 if jj is None)
-                raise TrackError(f"{label}: line {header_line}: a latitude/longitude file "
-                                 f"needs a column for {miss}; found columns "
-                                 f"{', '.join(repr(h) for h in header)}")
-            wanted.update(lat=jlat, lon=jlon, z=jalt)
-        else:
-            js, jz = find(_S, "distance"), find(_Z, "elevation")
-            if js is None or jz is None:
-                raise TrackError(f"{label}: line {header_line}: unknown header (columns "
-                                 f"{', '.join(repr(h) for h in header)}). Accepted: "
-                                 f"{ACCEPTED_HEADERS}")
-            layout = "c"
-            wanted.update(s=js, z=jz)
-            jk = find(_K, "curvature")
-            if jk is not None:
-                wanted["kappa"] = jk
-    for key, jj in wanted.items():
-        allowed = _UNITS.get(key)
-        if units[jj] is not None and allowed is not None and units[jj] not in allowed:
-            raise TrackError(f"{label}: line {header_line}, column '{header[jj]}': unit "
-                             f"{units[jj]!r}; allowed: {', '.join(sorted(allowed))}")
+def _plan_from_lat_lon(loc: _Locator, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+    """East, north [m] about the first point (local equirectangular projection)."""
+    _check_range(loc, lat, "lat", -90.0, 90.0, "latitude")
+    _check_range(loc, lon, "lon", -180.0, 180.0, "longitude")
+    lat0 = math.radians(lat[0])
+    dlon = _wrap_angle(np.radians(lon - lon[0]))
+    east = EARTH_RADIUS_M * math.cos(lat0) * dlon
+    north = EARTH_RADIUS_M * np.radians(lat - lat[0])
+    return east, north
 
-    cols, lines = _parse_columns(label, header, header_line, rows, wanted)
-    names = {k: header[jj] for k, jj in wanted.items()}
-    loc = _Locator(label, lines, names)
-    _check_count(loc, lines.size)
-    z = cols["z"]
-    if name is None:
-        name = Path(label).stem
-    if source is None:
-        source = label
 
-    if layout == "c":
-        d = cols["s"]
-        _check_distance(loc, d, "s")
-        _check_grade(loc, d, z, "z")
-        if "kappa" in cols:
-            _check_kappa(loc, cols["kappa"], "kappa")
-        is_closed = bool(closed) if closed is not None else False
-        s0 = d - d[0]
-        return _build(name=name, source=source, closed=is_closed, s_raw=s0, z_raw=z,
-                      kappa_raw=cols.get("kappa"), lap_length=s0[-1] if is_closed else None,
-                      smoothing_m=smoothing_m, path_smoothing_m=0.0, ds=ds, where=label)
-
-    if layout == "a" and "utmx" in cols:
-        east, north = cols["utmx"] - cols["utmx"][0], cols["utmy"] - cols["utmy"][0]
-        pos_keys = ("utmx", "utmy")
-    else:
-        _check_range(loc, cols["lat"], "lat", -90.0, 90.0, "latitude")
-        _check_range(loc, cols["lon"], "lon", -180.0, 180.0, "longitude")
-        lat0 = math.radians(cols["lat"][0])
-        dlon = _wrap_angle(np.radians(cols["lon"] - cols["lon"][0]))
-        east = EARTH_RADIUS_M * math.cos(lat0) * dlon
-        north = EARTH_RADIUS_M * np.radians(cols["lat"] - cols["lat"][0])
-        pos_keys = ("lat", "lon")
-
-    if layout == "a":
-        d = cols["dist"]
-        _check_distance(loc, d, "dist")
-        _check_positions(loc, d, east, north, pos_keys)
-        d = d - d[0]
-        gap = float(math.hypot(east[-1] - east[0], north[-1] - north[0]))
-    else:
-        step = np.sqrt(np.diff(east) ** 2 + np.diff(north) ** 2 + np.diff(z) ** 2)
-        d = np.concatenate(([0.0], np.cumsum(step)))
-        loc.names["dist"] = f"{header[wanted['lat']]}'/'{header[wanted['lon']]}"
-        bad = np.flatnonzero(~(step > 0.0))
-        if bad.size:
-            i = int(bad[0]) + 1
-            raise TrackError(f"{loc(i, 'dist')}: the point repeats {loc.line(i - 1)}; the "
-                             "distance must increase strictly (remove duplicate points)")
-        _check_distance(loc, d, "dist")
-        gap = float(math.sqrt((east[-1] - east[0]) ** 2 + (north[-1] - north[0]) ** 2
-                              + (z[-1] - z[0]) ** 2))
+def _build_survey(loc: _Locator, d, z, east, north, gap: float, closed, build: dict) -> Track:
+    """A surveyed path (distance, elevation, plan view) to a Track; ``gap`` [m] is the distance
+    from the last point back to the first, the lap's last piece when it is closed."""
     _check_grade(loc, d, z, "z")
     plan_gap = float(math.hypot(east[-1] - east[0], north[-1] - north[0]))
     is_closed = plan_gap <= CLOSE_GAP_M if closed is None else bool(closed)
     lap = None
     if is_closed:
         if gap > MAX_STEP_M:
-            raise TrackError(f"{label}: line {lines[-1]}: closed=True but the last point is "
-                             f"{gap:.2f} m from the first (line {lines[0]}); the gap back to "
-                             f"the start may be at most {MAX_STEP_M:g} m")
+            raise TrackError(f"{loc.label}: line {loc.lines[-1]}: closed=True but the last "
+                             f"point is {gap:.2f} m from the first (line {loc.lines[0]}); the "
+                             f"gap back to the start may be at most {MAX_STEP_M:g} m")
         lap = float(d[-1] + gap)
-    return _build(name=name, source=source, closed=is_closed, s_raw=d, z_raw=z,
-                  east_raw=east, north_raw=north, lap_length=lap, smoothing_m=smoothing_m,
-                  path_smoothing_m=path_smoothing_m, ds=ds, where=label)
+    return _build(closed=is_closed, s_raw=d, z_raw=z, east_raw=east, north_raw=north,
+                  lap_length=lap, **build)
+
+
+def _load_shell_eco_marathon(table: _Table, closed, build: dict) -> Track:
+    """The Shell Eco-marathon track file: driven distance from the lap line, elevation, and
+    UTM x/y (or, without them, longitude/latitude) for the plan view."""
+    wanted = {"dist": table.find(_SEM["dist"], "distance from the lap line")}
+    jz = table.find(_SEM["z"], "elevation")
+    jx, jy = table.find(_SEM["utmx"], "UTM x"), table.find(_SEM["utmy"], "UTM y")
+    jlon, jlat = table.find(_SEM["lon"], "longitude"), table.find(_SEM["lat"], "latitude")
+    missing = []
+    if jz is None:
+        missing.append("'Elevation (m)'")
+    if jx is not None and jy is not None:
+        wanted.update(z=jz, utmx=jx, utmy=jy)
+    elif jlon is not None and jlat is not None:
+        wanted.update(z=jz, lon=jlon, lat=jlat)
+    else:
+        missing.append("'UTMX' and 'UTMY' (or 'LongX' and 'LatY')")
+    if missing:
+        raise TrackError(f"{table.label}: line {table.header_line}: Shell Eco-marathon layout "
+                         f"(column '{table.header[wanted['dist']]}') without "
+                         f"{' and '.join(missing)}; found columns {table.columns()}")
+    cols, loc = table.read(wanted)
+    z = cols["z"]
+    if "utmx" in cols:
+        east, north = cols["utmx"] - cols["utmx"][0], cols["utmy"] - cols["utmy"][0]
+        pos_keys = ("utmx", "utmy")
+    else:
+        east, north = _plan_from_lat_lon(loc, cols["lat"], cols["lon"])
+        pos_keys = ("lat", "lon")
+    d = cols["dist"]
+    _check_distance(loc, d, "dist")
+    _check_positions(loc, d, east, north, pos_keys)
+    d = d - d[0]
+    gap = float(math.hypot(east[-1] - east[0], north[-1] - north[0]))
+    return _build_survey(loc, d, z, east, north, gap, closed, build)
+
+
+def _load_lat_lon_alt(table: _Table, closed, build: dict) -> Track:
+    """Latitude, longitude and altitude (a GPS log): the driven distance is the 3D distance
+    between consecutive points."""
+    jlat, jlon = table.find(_LAT, "latitude"), table.find(_LON, "longitude")
+    jalt = table.find(_ALT, "altitude")
+    if jlat is None or jlon is None or jalt is None:
+        need = [("latitude", jlat, _LAT), ("longitude", jlon, _LON), ("altitude", jalt, _ALT)]
+        miss = "; ".join(f"{role} ({'/'.join(c[:6])})" for role, j, c in need if j is None)
+        raise TrackError(f"{table.label}: line {table.header_line}: a latitude/longitude file "
+                         f"needs a column for {miss}; found columns {table.columns()}")
+    cols, loc = table.read({"lat": jlat, "lon": jlon, "z": jalt})
+    z = cols["z"]
+    east, north = _plan_from_lat_lon(loc, cols["lat"], cols["lon"])
+    step = np.sqrt(np.diff(east) ** 2 + np.diff(north) ** 2 + np.diff(z) ** 2)
+    d = np.concatenate(([0.0], np.cumsum(step)))
+    loc.names["dist"] = f"{table.header[jlat]}'/'{table.header[jlon]}"
+    bad = np.flatnonzero(~(step > 0.0))
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise TrackError(f"{loc(i, 'dist')}: the point repeats {loc.line(i - 1)}; the "
+                         "distance must increase strictly (remove duplicate points)")
+    _check_distance(loc, d, "dist")
+    gap = float(math.sqrt((east[-1] - east[0]) ** 2 + (north[-1] - north[0]) ** 2
+                          + (z[-1] - z[0]) ** 2))
+    return _build_survey(loc, d, z, east, north, gap, closed, build)
+
+
+def _load_plain_table(table: _Table, closed, build: dict) -> Track:
+    """A plain table of distance, elevation and optionally curvature (open unless closed=True;
+    the curvature is taken as given). A header that is not even this is unknown."""
+    js, jz = table.find(_S, "distance"), table.find(_Z, "elevation")
+    if js is None or jz is None:
+        raise TrackError(f"{table.label}: line {table.header_line}: unknown header (columns "
+                         f"{table.columns()}). Accepted: {ACCEPTED_HEADERS}")
+    wanted = {"s": js, "z": jz}
+    jk = table.find(_K, "curvature")
+    if jk is not None:
+        wanted["kappa"] = jk
+    cols, loc = table.read(wanted)
+    d = cols["s"]
+    _check_distance(loc, d, "s")
+    _check_grade(loc, d, cols["z"], "z")
+    if "kappa" in cols:
+        _check_kappa(loc, cols["kappa"], "kappa")
+    is_closed = bool(closed) if closed is not None else False
+    s0 = d - d[0]
+    # the plan view is the curvature's: no path smoothing (and its option is not used)
+    return _build(closed=is_closed, s_raw=s0, z_raw=cols["z"], kappa_raw=cols.get("kappa"),
+                  lap_length=s0[-1] if is_closed else None,
+                  **(build | {"path_smoothing_m": 0.0}))
+
+
+def _load_text(text: str, label: str, *, name, smoothing_m, path_smoothing_m, closed, ds,
+               source) -> Track:
+    """A Track from a track file's text; the header says which layout (see load_track)."""
+    table = _read_table(label, text)
+    build = {"name": Path(label).stem if name is None else name,
+             "source": label if source is None else source, "smoothing_m": smoothing_m,
+             "path_smoothing_m": path_smoothing_m, "ds": ds, "where": label}
+    if table.find(_SEM["dist"], "distance from the lap line") is not None:
+        return _load_shell_eco_marathon(table, closed, build)
+    jlat, jlon = table.find(_LAT, "latitude"), table.find(_LON, "longitude")
+    if jlat is not None or jlon is not None:
+        return _load_lat_lon_alt(table, closed, build)
+    return _load_plain_table(table, closed, build)
 
 
 def load_track(path, *, name: str | None = None, smoothing_m: float = DEFAULT_SMOOTHING_M,
@@ -893,7 +934,7 @@ def builtin(name: str, **options) -> Track:
 
     'straight': ``Track.straight(length=...)``; 'silesia_ring_2025': the packaged Shell
     Eco-marathon Europe 2025 lap; 'lusail_international': the packaged plan view of Lusail
-    International Circuit (flat; docs/tracks_second.md). The packaged laps take the options
+    International Circuit (flat; docs/tracks.md). The packaged laps take the options
     of :func:`load_track` (smoothing_m, path_smoothing_m, ds, closed). Tracks are immutable,
     so results are cached.
     """
@@ -930,7 +971,8 @@ def get_track(spec) -> Track:
 # --------------------------------------------------------------------------------------------
 
 def write_csv(track: Track, path) -> Path:
-    """The grid as CSV: s, z, grade, kappa, heading, east, north (a layout (c) file)."""
+    """The grid as CSV: s, z, grade, kappa, heading, east, north (a plain table, layout (c)
+    of :func:`load_track`)."""
     p = Path(path)
     buf = io.StringIO()
     buf.write("s (m),z (m),grade,kappa (1/m),heading (rad),east (m),north (m)\n")

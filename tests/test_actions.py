@@ -51,7 +51,7 @@ def test_the_envs_apply_the_mapping():
 
 
 def test_toolkit_uses_the_runtime_inverses():
-    from mvm_lab import policy
+    from agents.drivers import policy
     assert policy.volts_to_action is volts_to_action
     assert policy.brake_to_action is brake_to_action
     dec = policy.ObsDecoder({"format": "Sprint"})

@@ -7,11 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mvm_lab import baselines as B
-from mvm_lab.evaluation import bootstrap_ci, iqm, normalized_score
-from mvm_lab.rollout import rollout
-from mvm_lab.policy import (ConstantPolicy, FunctionPolicy, ObsDecoder, Policy, SchedulePolicy,
-                           volts_to_action)
+from agents import baselines as B
+from agents import cache
+from agents.drivers import straight_baselines as SB
+from agents.drivers import tuned as T
+from agents.evaluation.scores import bootstrap_ci, iqm, normalized_score
+from agents.drivers.rollout import rollout
+from agents.drivers.policy import (ConstantPolicy, FunctionPolicy, ObsDecoder, Policy,
+                                   SchedulePolicy, volts_to_action)
 from mvm_env import simulate
 from mvm_env.env import OBS_NAMES
 from mvm_env.physics import DEFAULT_DT
@@ -21,14 +24,14 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(autouse=True)
 def _baseline_cache(tmp_path, monkeypatch):
-    """New tunings go to a temporary folder, never into the shipped mvm_lab/cache."""
+    """New tunings go to a temporary folder, never into the shipped agents/data."""
     monkeypatch.setenv("MVM_BASELINE_CACHE", str(tmp_path / "baseline_cache"))
 SHORT = {"format": "Sprint", "distance": 20.0}      # a 20 m sprint: ~4 s, 40 control steps
 
 
 def test_policy_shapes_single_and_batch():
     dec = ObsDecoder({"format": "Eco"})
-    pols = [ConstantPolicy(0.3), B.TractionPolicy(dec), B.PulseGlidePolicy(dec),
+    pols = [ConstantPolicy(0.3), SB.TractionPolicy(dec), SB.PulseGlidePolicy(dec),
             SchedulePolicy([50.9, 0.0], [0.0, 100.0], 0.1, dec),
             FunctionPolicy(lambda o: np.ones((len(o), 2)) * 3.0)]
     rng = np.random.default_rng(0)
@@ -66,7 +69,7 @@ def test_schedule_policy_replays_by_time():
 
 def test_per_row_parameters_act_per_row():
     dec = ObsDecoder(SHORT)
-    pol = B.TractionPolicy(dec, V0=np.array([5.0, 50.9]), k=np.array([0.0, 0.0]))
+    pol = SB.TractionPolicy(dec, V0=np.array([5.0, 50.9]), k=np.array([0.0, 0.0]))
     a = pol(np.zeros((2, len(OBS_NAMES)), dtype=np.float32))
     np.testing.assert_allclose(a[:, 0], volts_to_action([5.0, 50.9], 50.9), atol=1e-6)
 
@@ -80,46 +83,47 @@ def test_shipped_traction_baseline_beats_full_voltage_on_sprint():
 
 
 def test_tuning_caches_by_car_hash(tmp_path):
-    e1 = B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path, budget="smoke")
+    e1 = T.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path, budget="smoke")
     assert e1["params"]["u"] == pytest.approx(1.0)     # a sprint wants full voltage
     data = json.loads((tmp_path / "baselines_Sprint.json").read_text())
     (key, ent), = data["entries"].items()
-    assert key.startswith(B.params_hash()[:16]) and ent["_meta"]["params_hash"] == B.params_hash()
+    h = cache.params_hash()
+    assert key.startswith(h[:16]) and ent["_meta"]["params_hash"] == h
     # a second call reads the cache (no tuning: a missing entry would raise here)
-    e2 = B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
+    e2 = T.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
                        tune_missing=False)
     assert e2 == e1
     from mvm_env import CarParams
     with pytest.raises(KeyError, match="no tuned"):
-        B.tuned_entry("constant", "Sprint", CarParams().replace(i12=5.0), SHORT,
+        T.tuned_entry("constant", "Sprint", CarParams().replace(i12=5.0), SHORT,
                       cache_dir=tmp_path, tune_missing=False)
 
 
 def test_retune_keeps_the_better_of_cached_and_new(tmp_path):
-    e1 = B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path, budget="smoke")
+    e1 = T.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path, budget="smoke")
     path = tmp_path / "baselines_Sprint.json"
     data = json.loads(path.read_text())
     (key, ent), = data["entries"].items()
     ent["constant"] = dict(e1, params={"u": 0.0}, **{"return": e1["return"] + 1.0})
     path.write_text(json.dumps(data))
-    kept = B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
+    kept = T.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
                          budget="smoke", retune=True)
     assert kept["params"]["u"] == 0.0          # the cached one scores "higher": kept
     ent["constant"] = dict(e1, params={"u": 0.0}, **{"return": e1["return"] - 1.0})
     path.write_text(json.dumps(data))
-    new = B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
+    new = T.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
                         budget="smoke", retune=True)
     assert new["params"]["u"] == pytest.approx(1.0) and new["return"] == e1["return"]
-    assert B.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
+    assert T.tuned_entry("constant", "Sprint", config=SHORT, cache_dir=tmp_path,
                          tune_missing=False) == new       # and written back
 
 
 def test_de_tuner_improves_on_its_start(tmp_path):
-    from mvm_lab.tuning import de_tune
+    from agents.drivers.tuning import de_tune
 
     dec = ObsDecoder(SHORT)
     cfg = {"format": "Sprint", "distance": 20.0}
-    make = lambda X: B.TractionPolicy(dec, V0=X[:, 0], k=X[:, 1])   # noqa: E731
+    make = lambda X: SB.TractionPolicy(dec, V0=X[:, 0], k=X[:, 1])   # noqa: E731
     start = rollout(make(np.array([[10.0, 2.0]])), cfg, seeds=[0])["return"][0]
     r = de_tune(make, [(5.0, 50.9), (0.0, 30.0)], cfg, x0=[10.0, 2.0], popsize=3, maxiter=2)
     assert r["score"] > start
@@ -206,13 +210,13 @@ def test_evaluate_bad_inputs_are_clear(tmp_path):
 
 
 def test_gear_sweep_short_sprint(tmp_path):
-    from mvm_lab.gear import gear_sweep, parse_ratios
+    from agents.design.gear import gear_sweep, parse_ratios
 
     assert parse_ratios("3:4:0.5") == [3.0, 3.5, 4.0]
     with pytest.raises(ValueError, match="lo:hi:step"):
         parse_ratios("4:3:1")
     res = gear_sweep("Sprint", ratios=[4.0, 12.0], out_dir=tmp_path, config={"distance": 10.0},
-                     budget=B.BUDGETS["smoke"])
+                     budget=T.BUDGETS["smoke"])
     assert res["best_i12"] == max(res["rows"], key=lambda r: r["return"])["i12"]
     assert (tmp_path / "gear_sweep.png").exists() and (tmp_path / "gear_sweep.json").exists()
     assert "| 12 |" in res["table"]

@@ -380,7 +380,7 @@ def test_vector_env_is_n_single_envs_across_autoreset():
 
 
 def test_sb3_adapter_is_n_single_envs():
-    from mvm_lab.sb3_vec_env import MVMRaceSB3VecEnv
+    from agents.rl.sb3_vec_env import MVMRaceSB3VecEnv
 
     n, steps = 2, 300
     actions = _policy(np.random.default_rng(6), steps, n)

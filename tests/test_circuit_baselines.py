@@ -1,4 +1,5 @@
-"""Circuit baselines (mvm_lab.circuit_baselines), their tuning cache and the toolkit on circuits.
+"""Circuit baselines (agents.drivers.circuit_baselines), their tuning cache and the toolkit on
+circuits.
 
 Smoke-sized: one-lap rollouts of the shipped (cached) tunings; training on a 5 s lap.
 """
@@ -6,10 +7,12 @@ Smoke-sized: one-lap rollouts of the shipped (cached) tunings; training on a 5 s
 import numpy as np
 import pytest
 
-from mvm_lab import baselines as B
-from mvm_lab.circuit_baselines import AdaptiveCruise, HillPulseGlide, LaunchCruiseRollDown
-from mvm_lab.policy import ObsDecoder
-from mvm_lab.rollout import rollout
+from agents import baselines as B
+from agents import cache
+from agents.drivers import tuned as T
+from agents.drivers.circuit_baselines import AdaptiveCruise, HillPulseGlide, LaunchCruiseRollDown
+from agents.drivers.policy import ObsDecoder
+from agents.drivers.rollout import rollout
 from mvm_env.tasks import N_OBS_CIRCUIT
 
 CIRCUIT_FAMILIES = ("constant", "adaptive_cruise", "launch_cruise", "pulse_glide")
@@ -17,7 +20,7 @@ CIRCUIT_FAMILIES = ("constant", "adaptive_cruise", "launch_cruise", "pulse_glide
 
 @pytest.fixture(autouse=True)
 def _baseline_cache(tmp_path, monkeypatch):
-    """New tunings go to a temporary folder, never into the shipped mvm_lab/cache."""
+    """New tunings go to a temporary folder, never into the shipped agents/data."""
     monkeypatch.setenv("MVM_BASELINE_CACHE", str(tmp_path / "baseline_cache"))
 
 
@@ -38,7 +41,7 @@ def test_shipped_circuit_baseline_finishes_in_time(fmt, name):
 
 def test_strong_is_the_best_tuned_circuit_baseline():
     strong = B.get_baseline("strong", "SilesiaStop", tune_missing=False)
-    best = max(B.tuned_entry(f, "SilesiaStop", tune_missing=False)["return"]
+    best = max(T.tuned_entry(f, "SilesiaStop", tune_missing=False)["return"]
                for f in CIRCUIT_FAMILIES)
     assert strong.tuned["return"] == best and strong.name in CIRCUIT_FAMILIES
 
@@ -85,29 +88,29 @@ def test_cache_key_differs_per_track_format_and_car(tmp_path):
     from mvm_env import CarParams
     from mvm_env.track import builtin
 
-    key = B._config_key
-    k_lap = key(B._task_config("SilesiaLap", {}))
-    assert k_lap != key(B._task_config("SilesiaStop", {}))
-    assert k_lap != key(B._task_config("SilesiaRace", {}))
-    assert k_lap != key(B._task_config("SilesiaLap", {"track": "straight"}))
-    assert k_lap != key(B._task_config("SilesiaLap", {"stop_zone": (100.0, 150.0)}))
-    assert k_lap != key(B._task_config("SilesiaLap", {"wind": {"speed": 2.0}}))
+    key = T.config_key
+    k_lap = key(T.task_config("SilesiaLap", {}))
+    assert k_lap != key(T.task_config("SilesiaStop", {}))
+    assert k_lap != key(T.task_config("SilesiaRace", {}))
+    assert k_lap != key(T.task_config("SilesiaLap", {"track": "straight"}))
+    assert k_lap != key(T.task_config("SilesiaLap", {"stop_zone": (100.0, 150.0)}))
+    assert k_lap != key(T.task_config("SilesiaLap", {"wind": {"speed": 2.0}}))
     # a Track object is keyed by its content: the same road gives the same key
     t1, t2 = builtin("silesia_ring_2025"), builtin("silesia_ring_2025")
-    assert key(B._task_config("SilesiaLap", {"track": t1})) == \
-        key(B._task_config("SilesiaLap", {"track": t2}))
-    assert key(B._task_config("SilesiaLap", {"track": t1})) != \
-        key(B._task_config("SilesiaLap", {"track": builtin("straight")}))
+    assert key(T.task_config("SilesiaLap", {"track": t1})) == \
+        key(T.task_config("SilesiaLap", {"track": t2}))
+    assert key(T.task_config("SilesiaLap", {"track": t1})) != \
+        key(T.task_config("SilesiaLap", {"track": builtin("straight")}))
     # a track file: by its bytes
     f = tmp_path / "t.csv"
     f.write_text("s,z\n0,0\n")
     g = tmp_path / "u.csv"
     g.write_text("s,z\n0,1\n")
-    assert B.track_key(str(f)) != B.track_key(str(g))
+    assert cache.track_key(str(f)) != cache.track_key(str(g))
     # another car: another parameter hash (the first half of the cache key)
-    assert B.params_hash(CarParams().replace(**{"body.m_driver": 90.0})) != B.params_hash()
+    assert cache.params_hash(CarParams().replace(**{"body.m_driver": 90.0})) != cache.params_hash()
     # the straight formats keep the keys they always had (the shipped cache still matches)
-    assert B.tuned_entry("traction", "Sprint", tune_missing=False)["return"] > 1.7
+    assert T.tuned_entry("traction", "Sprint", tune_missing=False)["return"] > 1.7
 
 
 def test_bad_circuit_baseline_name_or_format_is_clear():
@@ -119,8 +122,10 @@ def test_bad_circuit_baseline_name_or_format_is_clear():
         B.get_baseline("traction", "SilesiaLap")
     with pytest.raises(ValueError, match="'SilesiaLapp'.*did you mean 'SilesiaLap'"):
         B.get_baseline("strong", "SilesiaLapp")
+    from agents.cli.baselines import main
+
     with pytest.raises(SystemExit):
-        B.main(["--format", "Silesia"])
+        main(["--format", "Silesia"])
 
 
 SHORT = {"time_limit": 5.0}      # a 50-step lap (a DNF at the limit: the smoke only runs)
@@ -130,11 +135,11 @@ def test_train_and_evaluate_on_silesia_lap(tmp_path, capsys):
     """train.py's machinery on the circuit observation, residual on the strong
     circuit base (tuned on the short lap now, into the temporary cache), then evaluate.py."""
     pytest.importorskip("sb3_contrib")
-    from mvm_lab import sb3_factory as F
-    from mvm_lab.evaluate import main as evaluate_main
-    from mvm_lab.registry import load_sb3_policy
+    from agents.rl import experiment as F
+    from agents.cli.evaluate import main as evaluate_main
+    from agents.registry import load_sb3_policy
 
-    from mvm_lab.circuit_rl import with_base
+    from agents.experiments.circuit_learning import with_base
 
     # the file's base, the plan tracker, needs a feasible optimum: a 5 s lap has none
     run = F.train("ars", "SilesiaLap", out=tmp_path / "runs", timesteps=200, config=SHORT,
@@ -159,17 +164,17 @@ def test_train_and_evaluate_on_silesia_lap(tmp_path, capsys):
 
 
 def test_cli_format_choices_accept_circuits():
-    from mvm_lab import matrix, sweep
+    from agents.experiments import results_matrix as matrix, sweep
 
     for mod in (matrix, sweep):
         assert {"SilesiaLap", "SilesiaStop", "SilesiaRace"} <= set(mod.ALL_FORMATS)
-    assert set(B.CIRCUIT_FORMATS) <= set(B.FORMATS)
+    assert set(T.CIRCUIT_FORMATS) <= set(T.FORMATS)
 
 
 def test_a_residual_on_a_circuit_base_can_brake():
     """a1 = 0 from the base: a positive brake correction brakes, a negative one does not."""
-    from mvm_lab.policy import ConstantPolicy
-    from mvm_lab.residual import ResidualPolicy
+    from agents.drivers.policy import ConstantPolicy
+    from agents.rl.residual import ResidualPolicy
 
     dec = ObsDecoder({"format": "SilesiaLap"})
     obs = np.zeros((1, N_OBS_CIRCUIT), dtype=np.float32)

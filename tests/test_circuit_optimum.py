@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from mvm_env import CarParams
-from mvm_lab.optimal.circuit_spec import CircuitRace, CircuitSpecError
-from mvm_lab.optimal.qs import (C_CAIR, C_ETA, C_FNB, C_FNF, C_I12, C_J_R, C_R, C_R_B, C_R_M,
-                                C_V_B, DP, QSCar, course, cruise_baseline, drive,
-                                spin_up_energy)
+from agents.optimal.circuit_spec import CircuitRace, CircuitSpecError
+from agents.optimal.course import course
+from agents.optimal.cruise import cruise_baseline
+from agents.optimal.dp import DP
+from agents.optimal.quasi_steady import (C_CAIR, C_ETA, C_FNB, C_FNF, C_I12, C_J_R, C_R, C_R_B,
+                                         C_R_M, C_V_B, QSCar, drive, spin_up_energy)
 
 FLAT = dict(track="straight")
 
@@ -54,7 +56,7 @@ def test_flat_cruise_matches_hand_derivation_and_dp_cannot_beat_it_by_much():
 
 
 def test_quasi_steady_step_agrees_with_the_casadi_step():
-    from mvm_lab.optimal.circuit import step_function
+    from agents.optimal.circuit import step_function
     car = QSCar.from_params()
     F = step_function(car)
     rng = np.random.default_rng(3)
@@ -111,7 +113,7 @@ def test_dp_standing_start_refines_and_the_stop_is_made():
 
 
 def test_nlp_on_a_track_section_converges_refines_and_replays():
-    from mvm_lab.optimal.circuit import replay, solve_circuit
+    from agents.optimal.circuit import replay, solve_circuit
     spec = CircuitRace("section", lap_length=300.0, time_limit=300.0 / 6.5)
     car = QSCar.from_params()
     r1 = solve_circuit(spec, car, ds=2.0, dp_grid=(0.1, 2.0), log=lambda *a: None)
@@ -155,7 +157,7 @@ def test_constants_are_the_cars():
 
 
 def test_replay_makes_the_stop_and_finishes():
-    from mvm_lab.optimal.circuit import replay, solve_circuit
+    from agents.optimal.circuit import replay, solve_circuit
     spec = CircuitRace("stop section", lap_length=300.0, time_limit=50.0, stops=(200.0,))
     r = solve_circuit(spec, ds=2.0, dp_grid=(0.1, 2.0), log=lambda *a: None)
     assert r["success"]
@@ -195,7 +197,7 @@ def test_the_nlp_rest_from_a_state_on_its_optimum_is_the_optimum_s_rest():
     """Bellman for the NLP: from the optimum's own node state, the rest of the race costs the
     optimum's remaining energy and ends at its time; from a late, slower state it still
     meets the limit and the stop, at more energy."""
-    from mvm_lab.optimal.circuit import solve_circuit, solve_from
+    from agents.optimal.circuit import solve_circuit, solve_from
     spec = CircuitRace("stop section", lap_length=400.0, time_limit=400.0 / 6.5, stops=(250.0,))
     car = QSCar.from_params()
     r = solve_circuit(spec, car, ds=2.0, dp_grid=(0.1, 2.0), log=lambda *a: None)
@@ -216,7 +218,7 @@ def test_the_nlp_rest_from_a_state_on_its_optimum_is_the_optimum_s_rest():
     with pytest.raises(CircuitSpecError, match="solve_from: x = 500"):
         solve_from(spec, car, 500.0, 5.0, 10.0, warm)
     # the rest of a flying lap ends free, as the DP's does: no v(end) = v(start) row
-    from mvm_lab.optimal.circuit import CircuitNLP
+    from agents.optimal.circuit import CircuitNLP
     fly = CircuitRace("flying section", lap_length=300.0, time_limit=300.0 / 6.5,
                       start="flying")
     whole = CircuitNLP(fly, car, 2.0)

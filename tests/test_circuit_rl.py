@@ -5,14 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from mvm_lab.circuit_rl import finished_runs, main, pooled_row, with_base
-from mvm_lab.sb3_factory import RESIDUAL
+from agents.cli.circuit_learning import main
+from agents.experiments.circuit_learning import finished_runs, pooled_row, with_base
+from agents.rl.experiment import RESIDUAL
 
 
 def test_the_base_override_changes_only_the_residual_base():
     hp = with_base("ars", "mvm_env/SilesiaLap-v3", "pulse_glide")
     names = [next(iter(w)) for w in hp["env_wrapper"]]
-    assert names == [RESIDUAL, "mvm_lab.paired.PairedConditions"]
+    assert names == [RESIDUAL, "agents.rl.control_variate.PairedConditions"]
     assert hp["env_wrapper"][0][RESIDUAL] == {"base": "pulse_glide", "scale": [0.2, 0.0]}
     ppo = with_base("ppo", "mvm_env/Sprint-v3", "traction")["env_wrapper"]
     assert [next(iter(w)) for w in ppo] == [RESIDUAL]

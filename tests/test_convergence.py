@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from mvm_env import CarParams
-from mvm_lab import study
+from agents.design import step_size_study as study
 from mvm_env.physics import DEFAULT_DT
 
 

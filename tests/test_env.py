@@ -191,13 +191,13 @@ def test_make_in_fresh_interpreter(block):
 
 
 def test_blocker_really_blocks():
-    code = BLOCK_HEAVY + "\nimport mvm_lab.sb3_vec_env\n"
+    code = BLOCK_HEAVY + "\nimport agents.rl.sb3_vec_env\n"
     res = subprocess.run([sys.executable, "-c", "import sys\n" + code], capture_output=True,
                          text=True, cwd=ROOT, timeout=120)
     assert res.returncode != 0 and "blocked for the test" in res.stderr
-    res = subprocess.run([sys.executable, "-c", "import sys\n" + BLOCK_HEAVY + "\nimport mvm_lab"],
+    res = subprocess.run([sys.executable, "-c", "import sys\n" + BLOCK_HEAVY + "\nimport agents"],
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert res.returncode == 0, res.stderr   # mvm_lab/__init__ stays light
+    assert res.returncode == 0, res.stderr   # agents/__init__ stays light
 
 
 def test_async_vector_env_subprocess_workers():

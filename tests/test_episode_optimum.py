@@ -8,11 +8,11 @@ import pytest
 from mvm_env.conditions import Wind, wind_components
 from mvm_env.fleet import resolve_config
 from mvm_env.track import get_track
-from mvm_lab.circuit_eval import evaluate, gap_c, headroom, ns_c, summarize, table
-from mvm_lab.optimal import episode as E
-from mvm_lab.optimal.circuit_spec import ISSUE_TABLE_SPECS, CircuitSpecError
-from mvm_lab.optimal.env_race import STOP_MARGIN, race_from_env, stop_point
-from mvm_lab.optimal.qs import course
+from agents.evaluation.heldout import evaluate, gap_c, headroom, ns_c, summarize, table
+from agents.optimal import episode as E
+from agents.optimal.circuit_spec import (SPEC_TABLE_CASES, STOP_MARGIN, CircuitSpecError,
+                                         race_from_env, stop_point)
+from agents.optimal.course import course
 
 SEED = E.HELD_OUT_START
 #: coarse grids: a lap in a few seconds (the results are not references)
@@ -36,7 +36,7 @@ def test_env_built_race_matches_the_env_task(fmt):
         assert race.stops == (b - STOP_MARGIN,)
         assert a < race.stops[0] - 3.0                 # the replay stops within 3 m before it
     # the issue table's lap is a different race, and says so by its numbers
-    assert ISSUE_TABLE_SPECS["lap"].lap_length != race.lap_length
+    assert SPEC_TABLE_CASES["lap"].lap_length != race.lap_length
 
 
 def test_env_race_follows_config_overrides():
@@ -59,7 +59,7 @@ def test_head_wind_convention_equals_the_env_along_the_track():
     race = race_from_env("SilesiaLap", wind_speed=U, wind_from_deg=frm)
     cr = course(race, ds=0.5)
     # the optimum's per-step head wind vs mvm_env.conditions.wind_components at the step's
-    # sub-points (qs averages 8 of them)
+    # sub-points (course averages 8 of them)
     hd = np.unwrap(track.heading)
     s_grid = track.s
     sub = (np.arange(8) + 0.5) / 8

@@ -4,7 +4,8 @@ benchmarks/floors.py installs exactly the ``>=`` floors of pyproject's ``[projec
 into a fresh venv with the bare wheel and runs a smoke test; its FLOORS dict records the floors
 measured to pass. Here: pyproject declares exactly those, they are at least what the code is
 known to need (NEEDS), the runtime package imports nothing at module level beyond the stdlib and
-the declared dependencies, and the wheel holds only the mvm_env and mvm_lab packages.
+the declared dependencies, and the wheel holds only the mvm_env package (the toolkit
+agents/ runs from the checkout).
 """
 
 import ast
@@ -102,12 +103,12 @@ def _module_level_imports(path: Path) -> set[str]:
 
 
 def test_runtime_imports_only_declared_dependencies():
-    """mvm_env (and ``import mvm_lab``) import only the stdlib and the declared dependencies at
+    """mvm_env (and ``import agents``) import only the stdlib and the declared dependencies at
     module level, so ``pip install mvm-env`` without extras imports; optional packages
     (matplotlib, pygame, torch, ...) are imported inside the functions that need them."""
-    allowed = set(sys.stdlib_module_names) | {"mvm_env", "mvm_lab"}
+    allowed = set(sys.stdlib_module_names) | {"mvm_env", "agents"}
     allowed |= {IMPORT_NAME[name] for name in floors.parse_dependencies()}
-    files = sorted((REPO / "mvm_env").rglob("*.py")) + [REPO / "mvm_lab" / "__init__.py"]
+    files = sorted((REPO / "mvm_env").rglob("*.py")) + [REPO / "agents" / "__init__.py"]
     bad = {}
     for f in files:
         extra = _module_level_imports(f) - allowed
@@ -132,7 +133,7 @@ def wheel(tmp_path_factory):
 
 
 def test_wheel_top_level_packages(wheel):
-    assert floors.wheel_top_level(wheel) == {"mvm_env", "mvm_lab"}
+    assert floors.wheel_top_level(wheel) == {"mvm_env"}
     assert floors.wheel_problems(wheel) == []
 
 

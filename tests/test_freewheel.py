@@ -226,7 +226,7 @@ def test_freewheel_parameter_file_and_errors(tmp_path):
 
 
 def test_default_car_keeps_its_params_hash():
-    """The car's dict is the key of mvm_lab's cached optima: the flag is left out at its
+    """The car's dict is the key of the cached optima in agents: the flag is left out at its
     default, so the paper's car hashes as before; a freewheel car is another car."""
     import hashlib
     import json
@@ -236,7 +236,7 @@ def test_default_car_keeps_its_params_hash():
         blob = json.dumps(params.to_dict(), sort_keys=True, default=float).encode()
         return hashlib.sha256(blob).hexdigest()
 
-    cache = Path(__file__).parents[1] / "mvm_lab" / "cache" / "optimal_Sprint.json"
+    cache = Path(__file__).parents[1] / "agents" / "data" / "optimal_Sprint.json"
     assert digest(CarParams()) == json.loads(cache.read_text())["params_hash"]
     assert "freewheel" not in CarParams().to_dict()["powertrain"]
     assert FW.to_dict()["powertrain"]["freewheel"] is True

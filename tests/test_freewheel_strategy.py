@@ -1,4 +1,4 @@
-"""The freewheel car (issue 11): its shipped car file, its reference optimum (the DP with the
+"""The freewheel car: its shipped car file, its reference optimum (the DP with the
 spin-up cost), the replay of that optimum in the full model, and its tuned baselines.
 
 Smoke size: the DP on a coarse grid (dv 0.2 m/s, ds 4 m, seconds); the replays are one lap.
@@ -13,9 +13,9 @@ import mvm_env  # noqa: F401  (registers the ids)
 from mvm_env import CarParams
 from mvm_env.config import car_params
 from mvm_env.params import BUILTIN_CARS, ParameterError, builtin_car_path, load_car
-from mvm_lab.optimal.freewheel import (WINDY_DRIVER, env_spec, qs_car, reference, replay,
+from agents.optimal.freewheel import (WINDY_DRIVER, env_spec, qs_car, reference, replay,
                                        strategy)
-from mvm_lab.optimal.qs import C_I12, C_R, spin_down_time
+from agents.optimal.quasi_steady import C_I12, C_R, spin_down_time
 
 GRID = dict(dv=0.2, ds=4.0)
 
@@ -28,7 +28,7 @@ def test_shipped_freewheel_car():
     assert CarParams.from_toml(builtin_car_path("freewheel")) == fw
     assert "freewheel" in BUILTIN_CARS and load_car("default") == CarParams()
     assert car_params("freewheel") == fw and load_car(None) == CarParams()
-    from mvm_lab.baselines import params_hash
+    from agents.cache import params_hash
     assert params_hash(fw) != params_hash(CarParams())   # its own cache entries
 
 
@@ -110,7 +110,7 @@ def test_the_pace_floor_saves_a_late_lap(lap_refs):
 
 
 def _cached(fmt, params):
-    from mvm_lab.baselines import TUNED, tuned_entry
+    from agents.drivers.tuned import TUNED, tuned_entry
     try:
         return {f: tuned_entry(f, fmt, params, tune_missing=False) for f in TUNED[fmt]}
     except KeyError:
@@ -125,7 +125,7 @@ def test_reference_below_the_best_tuned_baseline(lap_refs):
 
 
 def test_strong_base_follows_the_car():
-    from mvm_lab.residual import residual_spec
+    from agents.rl.residual import residual_spec
     fw = load_car("freewheel")
     entries = _cached("SilesiaLap", fw)
     best = max(entries, key=lambda f: entries[f]["return"])
@@ -134,10 +134,11 @@ def test_strong_base_follows_the_car():
 
 
 def test_open_loop_rival_of_the_freewheel_car():
-    """The nominal optimum replayed open loop (issue 11's rival b) exists for the freewheel
-    car too: the DP's schedule recorded on the nominal episode, then applied by the clock."""
-    from mvm_lab.circuit_eval import open_loop_policy
-    from mvm_lab.rollout import rollout
+    """The nominal optimum replayed open loop (the held-out evaluation's rival b) exists for the
+    freewheel car too: the DP's schedule recorded on the nominal episode, then applied by the
+    clock."""
+    from agents.evaluation.heldout import open_loop_policy
+    from agents.drivers.rollout import rollout
 
     fw = load_car("freewheel")
     pol = open_loop_policy("SilesiaLap", fw)

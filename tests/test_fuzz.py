@@ -1,4 +1,4 @@
-"""Issue 9, "never silent": the fast part of the fuzz harness (benchmarks/fuzz.py).
+"""Never silent: the fast part of the fuzz harness (benchmarks/fuzz.py).
 
 Parameter validation over thousands of fuzzed cars (the harness's own generator, fixed seeds,
 plus hypothesis derandomized): every car is either valid, with finite derived quantities and
@@ -8,7 +8,7 @@ a non-number is a ParameterError naming the field, the value and the allowed ran
 harness attributes a crash and a hang to their case.
 
 The simulation part (a few hundred fuzzed cars, each ending in a clear error or a result
-that passes the energy audit) needs the integrator work of issue 9: tests/test_fuzz_kernel.py.
+that passes the energy audit) is in tests/test_fuzz_kernel.py.
 """
 
 import math
@@ -187,7 +187,7 @@ def test_existing_cars_stay_valid():
         _finite_car(CarParams().replace(**changes))
 
 
-# --- the issue's reproducers -----------------------------------------------------------------
+# --- reproducers of past failures -----------------------------------------------------------------
 
 @pytest.mark.parametrize("changes, names", [
     ({"V_batt": 1e6}, "battery.V_batt = 1000000.0 V: must be <= 1000; allowed range [1, 1000] V"),

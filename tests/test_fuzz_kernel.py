@@ -1,6 +1,6 @@
-"""Issue 9, "never silent": fuzz cases and reproducers of the integrator and env work.
+"""Never silent: fuzz cases and reproducers of the integrator and env.
 
-Each of these ended before issue 9 in a segfault, a silently wrong result or an unclear
+Each of these once ended in a segfault, a silently wrong result or an unclear
 exception; each must end in a clear error (ParameterError, ValueError or PhysicsError naming
 the car, the field or the config key) or in a correct result (finite, the energy audit
 closed, fuzz.AUDIT_TOL). Cases run in worker processes of the fuzz harness
@@ -71,7 +71,7 @@ def test_env_steps_with_random_cars_and_nan_actions():
                for r in res.values())
 
 
-# --- the issue's reproducers -------------------------------------------------------------------
+# --- reproducers of past failures -----------------------------------------------------------------
 
 def _run_py(code, timeout=300):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + sys.path))
@@ -292,7 +292,7 @@ SEGS_LAUNCH_BRAKE = [(15, 1.0, 0.0), (10, 0.3, 0.0), (10, 0.0, 0.0), (10, 0.0, 0
 
 
 @pytest.mark.parametrize("changes", [
-    {"motor.R_s": 17.69},                                   # the issue's: x = 8.3 m, 195 E_batt
+    {"motor.R_s": 17.69},                                   # once: x = 8.3 m, 195 E_batt
     {"motor.R_r": 11.35},
     {"motor.R_r": 24.99, "battery.V_batt": 16.69},
     {"body.m_car": 1959.0, "rear_wheels.m_b": 44.8},

@@ -5,11 +5,12 @@ import pytest
 
 from mvm_env.env import MVMRaceEnv
 from mvm_env.track import get_track
-from mvm_lab.circuit_eval import evaluate, table
-from mvm_lab.optimal import episode as E
-from mvm_lab.optimal.circuit_spec import CircuitSpecError
-from mvm_lab.optimal.env_race import race_from_env
-from mvm_lab.optimal.qs import DP, QSCar, course
+from agents.evaluation.heldout import evaluate, table
+from agents.optimal import episode as E
+from agents.optimal.circuit_spec import CircuitSpecError, race_from_env
+from agents.optimal.course import course
+from agents.optimal.dp import DP
+from agents.optimal.quasi_steady import QSCar
 
 #: a windy held-out episode (3.7 m/s): its gusts move the lap's energy by a few per cent
 WINDY = E.HELD_OUT_START + 3

@@ -1,4 +1,4 @@
-"""The integrator (issue 9): a step chosen per control period, never unstable, never silent."""
+"""The integrator: a step chosen per control period, never unstable, never silent."""
 
 import subprocess
 import sys

@@ -1,6 +1,7 @@
-"""mvm_lab.matrix: which runs it trains, resumes or restarts, and what it reads back."""
+"""agents.experiments.results_matrix: which runs it trains, resumes or restarts, and what it
+reads back."""
 
-from mvm_lab import matrix as X
+from agents.experiments import results_matrix as X
 
 
 def test_commands_train_resume_or_restart(tmp_path):

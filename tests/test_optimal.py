@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 
-from mvm_lab.casadi_model import LAYOUT_INDEX, CasadiModel, params_hash
-from mvm_lab.optimal import (CACHE_DIR, FORMATS, RaceSpec, load_optimum, race_spec,
+from agents.cache import params_hash
+from agents.optimal.casadi_model import LAYOUT_INDEX, CasadiModel
+from agents.optimal import (FORMATS, RaceSpec, cache_path, load_optimum, race_spec,
                             replay, solve)
 from mvm_env import CarParams
 from mvm_env.physics import N_STATE, evaluate, pack
@@ -99,9 +100,9 @@ def test_race_spec_from_tasks_and_errors():
 
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_cached_optimum_replays_to_its_score(fmt):
-    path = CACHE_DIR / f"optimal_{fmt}.json"
+    path = cache_path(fmt)
     if not path.exists():
-        pytest.fail(f"{path} missing: run python -m mvm_lab.optimal --format {fmt}")
+        pytest.fail(f"{path} missing: run python -m agents optimal --format {fmt}")
     res = load_optimum(fmt)
     assert res["params_hash"] == params_hash(CarParams())
     spec = RaceSpec(**res["spec"])
@@ -116,11 +117,11 @@ def test_cached_optimum_replays_to_its_score(fmt):
     imp = res["improvement_vs_full_voltage"]
     assert imp is None or imp > -1e-9
     assert len(res["V"]) == len(res["M_brake"]) == res["n_periods"]
-    assert all(0.0 <= v <= 50.9 for v in res["V"])
+    assert all(0.0 <= v <= CarParams().battery.V_batt for v in res["V"])
 
 
 def test_load_optimum_rejects_other_car():
-    path = CACHE_DIR / "optimal_Sprint.json"
+    path = cache_path("Sprint")
     if not path.exists():
         pytest.fail(f"{path} missing")
     with pytest.raises(ValueError, match="cached for car parameters"):

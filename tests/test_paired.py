@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 import mvm_env  # noqa: F401 - registers the ids
-from mvm_lab.paired import PairedConditions
-from mvm_lab.residual import ResidualWrapper
+from agents.rl.control_variate import PairedConditions
+from agents.rl.residual import ResidualWrapper
 
 
 def _episode(env, seed=None):

@@ -3,16 +3,17 @@
 import csv
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mvm_env import CarParams
-from mvm_lab.paper import (
+from agents.design.paper_figures import (
     FIGURES,
     accel_brake,
     launch,
-    main,
+    make_figures,
     max_launch_slip,
     onset_ratio,
     peak_slip,
@@ -21,6 +22,7 @@ from mvm_lab.paper import (
     stop_metrics,
 )
 from mvm_env.physics.tyre import pacejka
+from agents.cli.paper import main
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +134,7 @@ def test_full_brake_torque_locks_the_front_wheels():
 
 def test_main_writes_every_figure_and_csv(tmp_path, capsys):
     out = tmp_path / "figs"
-    data = main(["--out", str(out)])
+    assert main(["--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "onset ratio" in text and "spike" in text and "stops" in text
     for name in FIGURES:
@@ -143,20 +145,24 @@ def test_main_writes_every_figure_and_csv(tmp_path, capsys):
             rows = list(csv.reader(fh))
         assert rows[0][0] == "t" and len(rows) > 100
         assert all(np.isfinite(float(v)) for v in rows[-1])
-    assert len(data["files"]) == 2 * len(FIGURES)
+    assert len(list(out.iterdir())) == 2 * len(FIGURES)
     with open(out / "fig17_tractive_force.csv") as fh:
         header = next(csv.reader(fh))
     assert {"F_tb_i12_4", "F_tb_i12_6", "F_tb_i12_8"} <= set(header)
 
 
-def test_missing_matplotlib_names_the_plot_extra(monkeypatch, tmp_path):
+def test_missing_matplotlib_names_the_plot_extra(monkeypatch, tmp_path, capsys):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
-    with pytest.raises(ImportError, match=r"mvm-env\[plot\]"):
-        main(["--out", str(tmp_path)])
+    with pytest.raises(ImportError, match=r'pip install -e "\.\[plot\]"'):
+        make_figures(tmp_path)
+    assert main(["--out", str(tmp_path)]) == 2         # the command: one line, no traceback
+    err = capsys.readouterr().err
+    assert 'install the "plot" extra: pip install -e ".[plot]"' in err and len(
+        err.strip().splitlines()) == 1
 
 
 def test_module_is_runnable():
-    r = subprocess.run([sys.executable, "-m", "mvm_lab.paper", "--help"], capture_output=True,
-                       text=True, timeout=60, check=False)
+    r = subprocess.run([sys.executable, "-m", "agents", "paper", "--help"], capture_output=True,
+                       text=True, timeout=60, check=False, cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 0 and "--out" in r.stdout

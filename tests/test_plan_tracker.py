@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from mvm_env.env import MVMRaceEnv
-from mvm_lab.baselines import get_baseline
-from mvm_lab.plan_tracker import PlanTracker, plan_for
-from mvm_lab.policy import ObsDecoder
+from agents.baselines import get_baseline
+from agents.plan_drivers.plan_tracker import PlanTracker, plan_for
+from agents.drivers.policy import ObsDecoder
 
 
 def _race(policy, config, seed=None):

@@ -1,4 +1,4 @@
-"""The race plan (mvm_lab.race_plan) at smoke size: corners, the driver's table, the gear
+"""The race plan (agents.design.race_plan) at smoke size: corners, the driver's table, the gear
 sweep, the per-lap split, the conditions. Coarse grids (dv 0.4 m/s, ds 8 m): seconds."""
 
 import math
@@ -8,12 +8,13 @@ import pytest
 
 from mvm_env import CarParams
 from mvm_env.config import RANDOMIZE_RANGES
+from mvm_env.tasks import WH
 from mvm_env.track import Track, get_track
-from mvm_lab.optimal.circuit_spec import CIRCUIT_SPECS
-from mvm_lab.optimal.qs import WH, QSCar
-from mvm_lab.race_plan import driver, energy, gears, plans, sensitivity
-from mvm_lab.race_plan.cli import main as cli_main
-from mvm_lab.race_plan.corners import find_corners
+from agents.optimal.circuit_spec import SPEC_TABLE_CASES
+from agents.optimal.quasi_steady import QSCar
+from agents.design.race_plan import driver, energy, gears, plans, sensitivity
+from agents.design.race_plan.stages import run as run_stages
+from agents.design.race_plan.corners import find_corners
 
 GRID = (0.4, 8.0)
 
@@ -69,7 +70,7 @@ def _synthetic_plan(actions, V, E_Wh, L=100.0):
     x = np.linspace(0.0, L, n + 1)
     v = np.full(n + 1, 7.0)
     t = x / 7.0
-    return plans.LapPlan("freewheel", "test", "synthetic", CIRCUIT_SPECS["flying"], x, v, t,
+    return plans.LapPlan("freewheel", "test", "synthetic", SPEC_TABLE_CASES["flying"], x, v, t,
                          np.where(np.array(actions) == "drive", 80.0, 0.0), np.asarray(V, float),
                          np.zeros(n), np.asarray(E_Wh, float) * WH,
                          np.array(actions, dtype=object))
@@ -113,7 +114,7 @@ def test_driver_table_of_a_real_plan_covers_the_lap_and_corners_are_below_the_gr
     c1 = CarParams().tyre.c1
     for key in ("flying", "lap1", "lap11"):
         p = pl[key]
-        assert p.T <= CIRCUIT_SPECS["flying"].time_limit * (1 + 1e-7)   # IPOPT: on the limit
+        assert p.T <= SPEC_TABLE_CASES["flying"].time_limit * (1 + 1e-7)   # IPOPT: on the limit
         assert np.all(np.isin(p.action, [plans.DRIVE, plans.COAST, plans.GLIDE, plans.BRAKE]))
         segs = driver.segments(p)
         _check_cover(p, segs)
@@ -149,7 +150,7 @@ def test_freewheel_plan_glides_and_charges_its_spin_ups(free_plans):
 
 
 def test_split_laps_sums_to_the_race():
-    spec = CIRCUIT_SPECS["race"]
+    spec = SPEC_TABLE_CASES["race"]
     r = energy.race_dp(True, GRID, log=lambda *_: None)
     assert len(r["laps"]) == spec.laps
     assert sum(e for e, _ in r["laps"]) == pytest.approx(r["J_run"], rel=1e-12)
@@ -164,7 +165,7 @@ def test_gear_sweep_best_is_interior_and_meets_the_time_limit():
     assert not rows[-1]["ok"] and rows[-1]["note"]          # outside the car's range: reported
     best = gears.best_row(rows)
     assert best["i12"] == 5.0                                # interior of 3..8
-    assert best["T"] <= CIRCUIT_SPECS["race"].time_limit + 1e-6
+    assert best["T"] <= SPEC_TABLE_CASES["race"].time_limit + 1e-6
     assert best["J"] < rows[0]["J"] and best["J"] < rows[2]["J"]
     x, y = gears.parabola_min([4.0, 5.0, 6.0], [3.0, 2.0, 3.0])
     assert x == pytest.approx(5.0) and y == pytest.approx(2.0)
@@ -186,7 +187,7 @@ def test_conditions_are_the_env_ranges_and_grip_moves_J_the_right_way():
 
 def test_nlp_end_speed_is_held():
     car = QSCar.from_params()
-    spec = CIRCUIT_SPECS["lap"]
+    spec = SPEC_TABLE_CASES["lap"]
     x = np.linspace(0.0, spec.distance, 11)
     warm = dict(x=x, v=np.full(11, 7.0), I=np.full(10, 40.0))
     out = plans.solve_nlp(spec, car, 16.0, warm, v_end=7.5, log=lambda *_: None)
@@ -194,6 +195,7 @@ def test_nlp_end_speed_is_held():
     assert out["T"] <= spec.time_limit * (1 + 1e-7)         # IPOPT: on the limit
 
 
-def test_cli_rejects_an_unknown_stage():
-    with pytest.raises(SystemExit):
-        cli_main(["--quick", "--stages", "plans,bogus"])
+def test_an_unknown_stage_is_an_error_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="bogus"):
+        run_stages(["plans", "bogus"], quick=True, out=tmp_path)
+    assert not (tmp_path / "summary.json").exists()

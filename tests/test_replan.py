@@ -9,12 +9,12 @@ from mvm_env import CarParams
 from mvm_env.conditions import Wind, wind_components
 from mvm_env.params import load_car
 from mvm_env.track import get_track
-from mvm_lab.baselines import get_baseline
-from mvm_lab.optimal.qs import C_I12, C_R, QSCar, coast_accel, drive, drive_accel
-from mvm_lab.plan_tracker import PlanTracker
-from mvm_lab.policy import ObsDecoder
-from mvm_lab.replan import DRIVE, V_MIN_DRIVE, ReplanDriver, fit_day
-from mvm_lab.rollout import rollout
+from agents.baselines import get_baseline
+from agents.optimal.quasi_steady import C_I12, C_R, QSCar, coast_accel, drive, drive_accel
+from agents.plan_drivers.plan_tracker import PlanTracker
+from agents.drivers.policy import ObsDecoder
+from agents.plan_drivers.replan import DRIVE, V_MIN_DRIVE, ReplanDriver, fit_day
+from agents.drivers.rollout import rollout
 
 
 def test_fit_day_recovers_rolling_and_wind_from_glides():

@@ -1,4 +1,4 @@
-"""Residual RL (mvm_lab.residual): a zero correction drives the base exactly; run folders
+"""Residual RL (agents.rl.residual): a zero correction drives the base exactly; run folders
 rebuild base + agent from config.yml alone."""
 
 import gymnasium as gym
@@ -8,15 +8,15 @@ import yaml
 
 pytest.importorskip("stable_baselines3")   # the [train] extra; CI installs it
 
-from mvm_lab import sb3_factory as F   # noqa: E402
-from mvm_lab.baselines import get_baseline   # noqa: E402
-from mvm_lab.rollout import rollout   # noqa: E402
-from mvm_lab.policy import FunctionPolicy   # noqa: E402
-from mvm_lab.registry import load_sb3_policy   # noqa: E402
-from mvm_lab.residual import (ResidualPolicy, ResidualWrapper, base_policy,  # noqa: E402
+from agents.rl import experiment as F   # noqa: E402
+from agents.baselines import get_baseline   # noqa: E402
+from agents.drivers.rollout import rollout   # noqa: E402
+from agents.drivers.policy import FunctionPolicy   # noqa: E402
+from agents.registry import load_sb3_policy   # noqa: E402
+from agents.rl.residual import (ResidualPolicy, ResidualWrapper, base_policy,  # noqa: E402
                               residual_spec)
 
-RESIDUAL = "mvm_lab.residual.ResidualWrapper"
+RESIDUAL = "agents.rl.residual.ResidualWrapper"
 SHORT = {"distance": 20.0, "time_limit": 6.0}
 
 
@@ -24,7 +24,8 @@ def _residual(base="full", scale=0.2, start=None):
     """Overrides for a residual run (a 'full' base: nothing to tune for a short race)."""
     hp = {"env_wrapper": [{RESIDUAL: {"base": base, "scale": scale}}], "callback": None}
     if start is not None:
-        hp["callback"] = [{"mvm_lab.zoo.InitialAction": {"action": start, "exact": True}}]
+        hp["callback"] = [{"agents.rl.zoo_callbacks.InitialAction": {"action": start,
+                                                                     "exact": True}}]
     return hp
 
 
@@ -141,8 +142,8 @@ def test_off_policy_evaluations_start_after_learning(tmp_path):
 
 
 def test_baseline_schedule_replays_to_the_baseline():
-    from mvm_lab.optimal import baseline_schedule
-    from mvm_lab.policy import ObsDecoder, SchedulePolicy
+    from agents.optimal import baseline_schedule
+    from agents.drivers.policy import ObsDecoder, SchedulePolicy
 
     V, M = baseline_schedule("Sprint")
     dec = ObsDecoder({"format": "Sprint"})

@@ -1,7 +1,7 @@
 """The second packaged circuit (lusail_international): it loads, closes and drives.
 
 Smoke size: one env check and one untuned baseline lap (a few seconds each); the measured
-numbers of the full check are in docs/tracks_second.md.
+numbers of the full check are in docs/experiments/second_track.md.
 """
 
 from __future__ import annotations
@@ -81,13 +81,13 @@ def test_env_on_the_track_steps_and_passes_the_checker():
 
 
 def test_a_baseline_finishes_a_lap():
-    from mvm_lab.baselines import _task_config
-    from mvm_lab.circuit_baselines import build
-    from mvm_lab.policy import ObsDecoder
-    from mvm_lab.rollout import rollout
+    from agents.drivers.tuned import task_config
+    from agents.drivers.circuit_baselines import build
+    from agents.drivers.policy import ObsDecoder
+    from agents.drivers.rollout import rollout
 
     cfg = {"format": "SilesiaLap", "track": NAME, "laps": 1}
-    pol = build("launch_cruise", {}, ObsDecoder(_task_config("SilesiaLap", cfg)))
+    pol = build("launch_cruise", {}, ObsDecoder(task_config("SilesiaLap", cfg)))
     out = rollout(pol, cfg, seeds=[0], parallel=False)
     race = out["race"]
     assert race["finished"][0] and race["laps"][0] == 1

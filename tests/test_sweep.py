@@ -1,5 +1,5 @@
-"""mvm_lab.sweep: the grid, the search space, trial folders; on Ray the same scores as the
-serial path, and a trial killed mid-way continues from its checkpoint.
+"""agents.experiments.sweep: the grid, the search space, trial folders; on Ray the same scores as
+the serial path, and a trial killed mid-way continues from its checkpoint.
 
 The Ray tests train PPO for a few hundred steps (smoke size, ~10-20 s a trial) and share one
 local Ray of 2 CPUs; ray is imported only there.
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from mvm_lab import sweep as S
-from mvm_lab import sweep_trial as T
+from agents.experiments import sweep as S
+from agents.experiments import sweep_trial as T
 
 SMOKE_HP = {"n_steps": 64, "batch_size": 64, "n_epochs": 2}
 
@@ -34,7 +34,7 @@ def test_grid_is_the_product_in_a_fixed_order_with_unique_folders(tmp_path):
     keys = {T.trial_key(s) for s in specs}
     assert len(keys) == len(specs)
     assert T.trial_key(specs[0]).startswith("Sprint_ppo_seed0_i12=5_gamma=0.99_learning_rate=")
-    # the matrix layout keeps mvm_lab.matrix's run folders; a sweep's live in its trial folder
+    # the matrix layout keeps the results matrix's run folders; a sweep's live in its trial folder
     m = S.grid_specs(S.rl_base(tmp_path, layout="matrix"), ["Eco"], ["sac"], [2])[0]
     assert T.run_root(m) == tmp_path / "seed2"
     assert T.run_root(specs[0]) == tmp_path / "trials" / T.trial_key(specs[0])
@@ -79,7 +79,7 @@ def test_summary_files(tmp_path):
 def test_matrix_and_gear_sweep_run_through_the_sweep(tmp_path, monkeypatch):
     import functools
 
-    from mvm_lab import gear
+    from agents.design import gear
 
     seen = []
 
@@ -109,7 +109,7 @@ def test_the_watcher_reports_a_checkpoint_even_when_they_come_as_fast_as_its_pol
     callback writes a checkpoint whole before the next). Waiting for the newest alone never
     reported anything while a fast machine wrote one per poll, so the worker died only after
     its training had finished and the resume test saw a run resumed from 0."""
-    from mvm_lab.sb3_factory import env_folder_name
+    from agents.rl.experiment import env_folder_name
 
     spec = smoke_specs(tmp_path, [0])[0]
     run = T.run_root(spec) / "ppo" / f"{env_folder_name(T._env_id('Sprint'))}_1"

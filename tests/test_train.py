@@ -10,17 +10,17 @@ import yaml
 
 pytest.importorskip("stable_baselines3")   # the [train] extra; CI installs it
 
-from mvm_lab import sb3_factory as F   # noqa: E402
-from mvm_lab.policy import SB3Policy   # noqa: E402
-from mvm_lab.registry import load_sb3_policy   # noqa: E402
-from mvm_lab.zoo import InitialAction, set_initial_action   # noqa: E402
+from agents.rl import experiment as F   # noqa: E402
+from agents.drivers.policy import SB3Policy   # noqa: E402
+from agents.registry import load_sb3_policy   # noqa: E402
+from agents.rl.zoo_callbacks import InitialAction, set_initial_action   # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(autouse=True)
 def _baseline_cache(tmp_path, monkeypatch):
-    """New tunings go to a temporary folder, never into the shipped mvm_lab/cache."""
+    """New tunings go to a temporary folder, never into the shipped agents/data."""
     monkeypatch.setenv("MVM_BASELINE_CACHE", str(tmp_path / "baseline_cache"))
 SHORT = {"distance": 20.0, "time_limit": 6.0}   # episodes of <= 60 steps
 # plain RL here (the YAML default is residual on the strong baseline: tests/test_residual.py)
@@ -59,6 +59,39 @@ def test_ppo_run_folder_has_the_zoo_layout(ppo_run):
     assert cfg["env_id"] == "mvm_env/Sprint-v3" and cfg["env_config"] == SHORT
     ev = np.load(ppo_run / "evaluations.npz")
     assert len(ev["timesteps"]) >= 1
+
+
+def test_training_without_a_terminal_prints_progress_lines(tmp_path, capsys):
+    """SB3's progress bar draws on a terminal only: piped or under nohup, lines instead."""
+    _train(tmp_path, "ppo")                  # pytest's stdout is not a terminal
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("train: ")]
+    assert 5 <= len(lines) <= 15, lines
+    assert lines[0].startswith("train: ") and "no evaluation yet" in lines[0]
+    assert lines[-1].startswith("train: 128/128 steps (100 %)") and "last eval return" in lines[-1]
+
+
+def test_a_short_run_starts_learning_sooner():
+    """learning_starts scales with a --timesteps below the file's budget (a 5000-step SAC try
+    would otherwise take no gradient step); the full budget and a set value are kept."""
+    hp = F.load_hyperparams("sac", "mvm_env/Sprint-v3")
+    assert hp["learning_starts"] == 5000 and float(hp["n_timesteps"]) == 6e4
+    assert F.shorter_learning_start(hp, 5000)["learning_starts"] == 416
+    assert F.shorter_learning_start(hp, 60_000) is hp
+    assert F.shorter_learning_start(hp, 600_000) is hp
+    assert F.shorter_learning_start(hp, 5000, {"learning_starts": 4000}) is hp
+    ppo = F.load_hyperparams("ppo", "mvm_env/Sprint-v3")
+    assert F.shorter_learning_start(ppo, 5000) is ppo
+
+
+def test_a_run_without_a_best_model_loads_its_final_one_with_a_note(ppo_run, tmp_path, capsys):
+    import shutil
+
+    run = tmp_path / ppo_run.name
+    shutil.copytree(ppo_run, run)
+    (run / "best_model.zip").unlink()
+    model, _, _ = F.load_run(run, which="best")
+    assert model.num_timesteps == 128
+    assert "no best_model.zip" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
@@ -140,7 +173,7 @@ def test_resume_without_a_loadable_checkpoint_is_clear(tmp_path):
 
 HOLD = """
 import sys, time
-from mvm_lab.sb3_factory import lock_run
+from agents.rl.experiment import lock_run
 lock = lock_run(sys.argv[1])
 print("locked", flush=True)
 time.sleep(120)

@@ -154,7 +154,7 @@ def test_soak_random_actions_finite_all_formats():
 def test_sb3_adapter_matches_dummy_vec_env():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from mvm_lab.sb3_vec_env import MVMRaceSB3VecEnv
+    from agents.rl.sb3_vec_env import MVMRaceSB3VecEnv
 
     n, steps = 3, 330
     cfg = {"randomize": True, "distance": 50.0}
@@ -189,7 +189,7 @@ def test_sb3_adapter_matches_dummy_vec_env():
 def test_sb3_adapter_works_with_vec_wrappers():
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from mvm_lab.sb3_vec_env import make_sb3_vec_env
+    from agents.rl.sb3_vec_env import make_sb3_vec_env
 
     venv = VecNormalize(make_sb3_vec_env("mvm_env:mvm_env/Eco-v3", n_envs=2, seed=0,
                                          config={"control_dt": 0.5}))

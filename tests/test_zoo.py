@@ -1,4 +1,4 @@
-"""RL Baselines3 Zoo runs every file of mvm_lab/hyperparams unmodified (train, enjoy, -optimize),
+"""RL Baselines3 Zoo runs every file of agents/hyperparams unmodified (train, enjoy, -optimize),
 and its run folders and train.py's load in both directions."""
 
 import os
@@ -11,12 +11,12 @@ import pytest
 pytest.importorskip("rl_zoo3")   # the [zoo] extra (in [dev]: CI installs it)
 pytest.importorskip("optuna")
 
-from mvm_lab import sb3_factory as F   # noqa: E402
-from mvm_lab.registry import load_sb3_policy   # noqa: E402
-from mvm_lab.residual import ResidualPolicy   # noqa: E402
+from agents.rl import experiment as F   # noqa: E402
+from agents.registry import load_sb3_policy   # noqa: E402
+from agents.rl.residual import ResidualPolicy   # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-HP = ROOT / "mvm_lab" / "hyperparams"
+HP = ROOT / "agents" / "hyperparams"
 ENV = "mvm_env/Sprint-v3"
 FILES = sorted(p.stem for p in HP.glob("*.yml"))
 # off-policy files learn from step 5000 / 2000 on: start earlier so a smoke run updates too
@@ -144,7 +144,7 @@ def test_evaluate_loads_a_zoo_run(zoo, tmp_path):
     run = logs / "ppo" / "mvm_env-Sprint-v3_1"
     pol = load_sb3_policy(run)       # best_model.zip: the Zoo evaluated every 1024 steps
     assert isinstance(pol, ResidualPolicy) and pol.base.name == "traction"
-    from mvm_lab.evaluate import main
+    from agents.cli.evaluate import main
 
     assert main([str(run), "--out", str(tmp_path / "ev"), "--no-plot"]) == 0
     assert (tmp_path / "ev" / "summary.json").exists()

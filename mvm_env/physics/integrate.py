@@ -4,7 +4,7 @@ single-car and batch kernels over N cars, and a recording driver for ``simulate`
 Per period, with the step chosen (``n_fixed = 0``; step_size.py): the period is integrated at T / n;
 it is redone on a finer step if a step's stage ratio leaves RK4's stability region, if the period's
 energy audit fails (audit.py: down to the smallest step H_MIN before it stands), or if it meets a
-fault (reported once the default step, or a finer one, confirms it). With an explicit step
+fault (reported once a step of DEFAULT_DT, or a finer one, confirms it). With an explicit step
 (``n_fixed > 0``) the period is integrated once at T / n_fixed, and a step beyond the stability
 limit at the period's start (F_STEP) or a failed audit (F_AUDIT) is a fault.
 A freewheel car's clutch mode is set for the period's inputs before the step is chosen (the
@@ -22,8 +22,11 @@ from .rk4 import clutch_mode, rk4_step
 from .step_size import (H_MIN, M_SHADOW, STAB_LIMIT, damped_radius, error_ratio, refine,
                         stable_steps, stage_ratio)
 
-DEFAULT_DT = 2e-4   # [s] the explicit step's default: python -m mvm_lab.study (physics v2) and
-# docs/physics.md; 2.9x below RK4's limit braking to rest at the front axle's v <= v_eps
+# [s] the reference fixed step (python -m agents step-size-study, physics v2, and
+# docs/physics.md; 2.9x below RK4's limit braking to rest at the front axle's v <= v_eps). The
+# step chosen per period refines for accuracy down to it, and a fault stands once it (or a
+# finer step) confirms it; an explicit physics_dt has no default (None: the chosen step).
+DEFAULT_DT = 2e-4
 N_REDO = 6          # finer passes of one period before its fault stands (x4 each)
 
 

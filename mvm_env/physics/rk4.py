@@ -30,7 +30,7 @@ from .motor import dynamic_inductance
 
 # smallest normal float64: a speed or current decaying towards rest (v_eps slip, L/R decay)
 # would otherwise sit at a subnormal value forever, which makes every later step ~2x slower
-_TINY = 2.2250738585072014e-308
+TINY = 2.2250738585072014e-308
 # below this speed a car whose wheels are both held stops (Karnopp stick band): with the slip
 # floor v_eps the last creep would otherwise decay exponentially and never reach rest
 V_STICK = 1e-3      # [m/s]
@@ -44,19 +44,19 @@ LOCATE_ITER = 30
 def _project(y, p, tab, a0, J_back):
     """v, omega_f, omega_b, I >= 0; J_back is the inertia that turns with omega_b."""
     removed = 0.0
-    if y[V_S] < _TINY:
+    if y[V_S] < TINY:
         removed += 0.5 * (p[P_M0] + p[P_M_F] + p[P_M_B]) * y[V_S] ** 2
         y[V_S] = 0.0
-    if y[OMEGA_F] < _TINY:
+    if y[OMEGA_F] < TINY:
         removed += 0.5 * p[P_J_F] * y[OMEGA_F] ** 2
         y[OMEGA_F] = 0.0
-    if y[OMEGA_B] < _TINY:
+    if y[OMEGA_B] < TINY:
         removed += 0.5 * J_back * y[OMEGA_B] ** 2
         y[OMEGA_B] = 0.0
     if y[OMEGA_F] == 0.0 and y[OMEGA_B] == 0.0 and 0.0 < y[V_S] < V_STICK and a0 <= 0.0:
         removed += 0.5 * (p[P_M0] + p[P_M_F] + p[P_M_B]) * y[V_S] ** 2
         y[V_S] = 0.0
-    if y[I_M] < _TINY:
+    if y[I_M] < TINY:
         removed += 0.5 * dynamic_inductance(0.0, tab) * y[I_M] ** 2
         y[I_M] = 0.0
     y[E_STICK] += removed
@@ -224,7 +224,7 @@ def _freewheel_step(y, V, M_brake, p, tab, dt, k, yt, o):
         f = F_NONFINITE
     free = y[FREE] != 0.0
     removed = 0.0
-    if free and y[OMEGA_R] < _TINY:            # the overrunning rotor spun down to rest
+    if free and y[OMEGA_R] < TINY:            # the overrunning rotor spun down to rest
         removed = 0.5 * p[P_J_R] * y[OMEGA_R] ** 2
         y[OMEGA_R] = 0.0
     _project(y, p, tab, a0, p[P_J_B] if free else p[P_J_B] + p[P_J_R] * i12 ** 2)
