@@ -24,6 +24,11 @@ to its case, and the run goes on with a fresh worker):
   gym.make_vec with 4 cars (25 %), randomize=True (70 %) or a fuzzed valid car, random
   actions (uniform, sticky, full throttle, launch-then-brake, out of the Box) with a NaN / inf
   component now and then (it must raise ValueError naming the action).
+* ``INPUT_CASES``: fixed inputs, each once accepted or refused without naming what was wrong
+  (a huge time_limit, a control_dt below the integrator's floor, actions that are not real
+  numbers, numpy scalars in the config, a cut-off car file, a one-knot table, an unreachable
+  distance, a track that crosses itself), run in-process first (``run_input``) and listed in
+  the summary: each must end in an error naming it, or be accepted as documented.
 
 Classes: ``ok`` (simulate: the energy audit closes, |residual| <= 1e-6 J + 1e-4 scale with
 scale = max(|E_batt|, |kinetic|, |potential|, sum |losses|) (``audit_problems``); no loss
@@ -909,6 +914,107 @@ def _run_env(spec, hb):
 
 
 # ----------------------------------------------------------------------------------------------
+# fixed inputs: each once accepted, or refused without naming what was wrong
+# ----------------------------------------------------------------------------------------------
+#: (id, kind, input, expect). kind: "config" (gym.make of Sprint, reset, one step), "vec_config"
+#: (gym.make_vec, 2 cars), "action" (a step of the single env), "vec_action" (of 2 cars),
+#: "car" (CarParams().replace(**input), then a step), "toml" (the written default car cut
+#: after the input text), "track" (a track file: "figure_eight"). expect: a word the error
+#: must name, "ok" (accepted) or "warn:<word>" (accepted with a TrackWarning naming it).
+INPUT_CASES = (
+    ("time_limit-1e308", "config", {"time_limit": 1e308}, "time_limit"),
+    ("control_dt-1e-300", "config", {"control_dt": 1e-300}, "control_dt"),
+    ("control_dt-1e-7", "config", {"control_dt": 1e-7}, "control_dt"),
+    ("action-str", "action", "ab", "action"),
+    ("action-dict", "action", {"v": 1}, "action"),
+    ("action-complex", "action", np.array([0.5 + 2j, -1.0]), "action"),
+    ("action-strings", "action", np.array(["1", "-1"]), "action"),
+    ("action-bool", "action", np.array([True, False]), "action"),
+    ("actions-complex", "vec_action", np.array([[0.5 + 2j, -1.0]] * 2), "actions"),
+    ("actions-strings", "vec_action", np.array([["1", "-1"]] * 2), "actions"),
+    ("reward_weights-float32", "config", {"reward_weights": {"time": np.float32(1.0)}}, "ok"),
+    ("toml-cut-in-a-number", "toml", "M_brake_max = 5", "cut off"),
+    ("toml-cut-at-a-line-end", "toml", "balance = 0.6  # -, estimate, allowed [0, 1]\n",
+     "cut off"),
+    ("M_res-one-knot", "car", {"motor.M_res": {"x": [0.0], "y": [0.3]}}, "motor.M_res"),
+    ("distance-1e300-vec", "vec_config", {"distance": 1e300}, "distance"),
+    ("distance-unreachable", "config", {"distance": 5000.0}, "distance"),
+    ("track-figure-eight", "track", "figure_eight", "warn:crosses itself"),
+)
+
+
+def _figure_eight_file(path):
+    """A Shell Eco-marathon layout file of a figure-eight lap (crosses itself once)."""
+    u = np.linspace(0.3, 0.3 + 2 * np.pi, 20001)
+    x, y = 100.0 * np.sin(u), 50.0 * np.sin(2 * u)
+    d = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))))
+    s = np.arange(0.0, d[-1] - 0.5, 1.0)
+    rows = ["Distance from Lap Line (m),Elevation (m),UTMX,UTMY,LongX,LatY"] + [
+        f"{a:.3f},200.0,{500000 + e:.3f},{5600000 + n:.3f},18.1,50.5"
+        for a, e, n in zip(s, np.interp(s, d, x), np.interp(s, d, y))]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def _input_run(kind, value, tmp):
+    import gymnasium as gym
+
+    import mvm_env  # noqa: F401 - registers the ids
+    from mvm_env import CarParams
+    from mvm_env.track import load_track
+
+    if kind in ("config", "vec_config", "car"):
+        cfg = {"car": CarParams().replace(**value)} if kind == "car" else value
+        if kind == "vec_config":
+            env = gym.make_vec(ENV_IDS["Sprint"], num_envs=2, config=cfg)
+            env.reset(seed=0)
+            env.step(np.zeros((2, 2)))
+        else:
+            env = gym.make(ENV_IDS["Sprint"], config=cfg)
+            env.reset(seed=0)
+            env.step(np.zeros(2))
+    elif kind in ("action", "vec_action"):
+        vec = kind == "vec_action"
+        env = gym.make_vec(ENV_IDS["Sprint"], num_envs=2) if vec else gym.make(ENV_IDS["Sprint"])
+        env.reset(seed=0)
+        env.step(value)
+    elif kind == "toml":
+        text = CarParams().to_toml_string()
+        path = tmp / "car.toml"
+        path.write_text(text[:text.index(value) + len(value)])
+        CarParams.from_toml(path)
+    else:
+        load_track(_figure_eight_file(tmp / f"{value}.csv"))
+
+
+def run_input(case) -> dict:
+    """One of INPUT_CASES in this process: {"id", "cls", "msg"}; cls "ok" when it went as
+    expected (a clear error naming the word, or accepted), else a failure class."""
+    import tempfile
+    import warnings
+
+    from mvm_env.track import TrackWarning
+
+    cid, kind, value, expect = case
+    spec = {"id": f"input-{cid}", "kind": "input", "changes": {}}
+    with tempfile.TemporaryDirectory() as d, warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        try:
+            _quiet_gym(_input_run, kind, value, Path(d))
+        except Exception as e:    # noqa: BLE001 - classified
+            r = classify_exception(e, spec)
+            if r["cls"] == "clear_error" and expect in str(e):
+                r["cls"] = "ok"
+            elif r["cls"] == "clear_error":
+                r["cls"] = "unclear_error"       # names something, not what was wrong
+            return {"id": spec["id"], "cls": r["cls"], "msg": r["msg"]}
+    warned = [str(w.message) for w in seen if issubclass(w.category, TrackWarning)]
+    if expect == "ok" or (expect.startswith("warn:") and any(expect[5:] in m for m in warned)):
+        return {"id": spec["id"], "cls": "ok", "msg": "; ".join(warned)}
+    return {"id": spec["id"], "cls": "silent_wrong", "msg": f"accepted without naming {expect}"}
+
+
+# ----------------------------------------------------------------------------------------------
 # worker processes
 # ----------------------------------------------------------------------------------------------
 def _worker(conn, mem_gb):
@@ -1319,6 +1425,10 @@ def markdown(s):
         L.append("```python\n" + f["snippet"] + "\n```\n")
         L.append(f"`{f['replay']}`; ids: {', '.join(g['ids'][:20])}"
                  + (" ..." if g["count"] > 20 else "") + "\n")
+    if s.get("inputs"):
+        L += ["\n## Fixed inputs (INPUT_CASES)\n", "| input | class | message |", "|---|---|---|"]
+        L += [f"| {r['id']} | {r['cls']} | {r['msg'][:160].replace('|', '/')} |"
+              for r in s["inputs"]]
     L.append("\n## Slowest cases\n")
     for r in s["slowest"]:
         L.append(f"- {r['id']}: {r['time']} s ({r['cls']})")
@@ -1363,6 +1473,9 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
+    inputs = [run_input(c) for c in INPUT_CASES]
+    print(f"fixed inputs: {sum(r['cls'] == 'ok' for r in inputs)}/{len(inputs)} as expected",
+          flush=True)
     specs = [car_case(args.seed, i) for i in range(args.cars)]
     n_env = math.ceil(args.env_steps / args.env_case_steps) if args.env_steps > 0 else 0
     env_specs = [env_case(args.seed, j, args.env_case_steps) for j in range(n_env)]
@@ -1443,6 +1556,7 @@ def main(argv=None):
         timing[f"{part}_timeouts_s"] = sum(r.get("time", 0.0) for r in rs
                                            if r["cls"] in ("timeout", "segfault", "crash"))
     summary = summarize(results, specs + env_specs + subs, args, timing)
+    summary["inputs"] = inputs
     (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=1))
     (out / "results.jsonl").write_text("\n".join(json.dumps(jsonable(r)) for r in results) + "\n")
     (out / "summary.md").write_text(markdown(summary))
@@ -1451,6 +1565,7 @@ def main(argv=None):
     print(f"wall {timing['total_s']:.0f} s; written {out / 'summary.json'}, {out / 'summary.md'}")
     bad = sum(summary["cars"]["counts"].get(c, 0) + summary["env"]["case_counts"].get(c, 0)
               for c in FAILURE_CLASSES)
+    bad += sum(r["cls"] != "ok" for r in inputs)
     return 1 if bad else 0
 
 

@@ -9,8 +9,10 @@ the field's metadata, numeric rules as ``params.Range``), so a value is checked 
 worded the way a car parameter's is: the key, the value and what is allowed. ``config=`` dicts
 (gym.make, reset options) go through ``EnvConfig.from_dict``, which rejects unknown keys with a
 did-you-mean. ``config_table()`` renders the table in the MVMRaceEnv docstring (a test keeps
-them equal). Rules that need the car (randomisation extremes) or the task (the time limit is a
-whole number of control steps) are checked when ``mvm_env.fleet.resolve_config`` resolves it.
+them equal). Rules that need the car (randomisation extremes, a distance reachable within the
+time limit at the car's top speed) or the task (the time limit is a whole number of control
+steps) are checked when ``mvm_env.fleet.resolve_config`` resolves it. Numbers may be Python's
+or numpy's (np.float32, np.int64: ``numbers.Real``), never bool.
 """
 
 from __future__ import annotations
@@ -33,10 +35,11 @@ from .params import (
     load_car,
 )
 from .physics.step_size import H_MIN
-from .tasks import CIRCUIT_FORMATS, FORMATS, RaceFormat, RewardWeights, get_format
+from .tasks import CIRCUIT_FORMATS, FORMATS, MAX_WEIGHT, RaceFormat, RewardWeights, get_format
 
-__all__ = ["EnvConfig", "RANDOMIZE_FIELDS", "RANDOMIZE_RANGES", "car_params", "config_table",
-           "default_config", "unknown_key"]
+__all__ = ["BUDGET_RANGE_WH", "CONTROL_DT_MIN", "DISTANCE_MAX", "EnvConfig", "RANDOMIZE_FIELDS",
+           "RANDOMIZE_RANGES", "TIME_LIMIT_MAX", "car_params", "config_table", "default_config",
+           "unknown_key"]
 
 #: Domain randomisation: uniform ranges drawn at every reset, in this order.
 RANDOMIZE_RANGES = {
@@ -49,8 +52,17 @@ RANDOMIZE_RANGES = {
 #: randomised name -> the CarParams field it sets
 RANDOMIZE_FIELDS = {"m_driver": "m_driver", "c1": "c1", "roll_scale": "roll_scale",
                     "v_wind": "v_wind", "V_batt_factor": "V_batt"}
-_POSITIVE = Range(0.0, math.inf, lo_open=True)
 _WEIGHTS = tuple(f.name for f in fields(RewardWeights))
+#: [s] the shortest control step, 100 H_MIN: a control step near an energy budget is cut into
+#: 100 parts (``fleet.resolve_config``), and the integrator takes no RK4 step below H_MIN
+CONTROL_DT_MIN = 1e-4
+#: [s] the longest time limit (11.6 days; SilesiaRace is 35 min, 1000 of its laps 53 h)
+TIME_LIMIT_MAX = 1e6
+#: [m] the longest goal distance; the time limit bounds it further (``fleet.resolve_config``:
+#: reachable at the car's top speed)
+DISTANCE_MAX = 1e8
+#: [Wh] energy budgets: 3.6 mJ to 1 MWh (an 800 V EV pack holds ~100 kWh)
+BUDGET_RANGE_WH = (1e-6, 1e6)
 
 
 def _opt(default, unit, rule, doc, none=None):
@@ -76,8 +88,9 @@ class EnvConfig:
     """
 
     format: str = _opt("Sprint", "-", tuple(FORMATS), "race format (or a RaceFormat)")
-    control_dt: float = _opt(0.1, "s", Range(0.0, 10.0, lo_open=True),
-                             "an action is held this long")
+    control_dt: float = _opt(0.1, "s", Range(CONTROL_DT_MIN, 10.0, why=(
+        f"a step near an energy budget is cut into 100 parts, none below the integrator's "
+        f"smallest RK4 step {H_MIN:g} s")), "an action is held this long")
     physics_dt: float | None = _opt(None, "s", Range(H_MIN, 10.0), "fixed RK4 step",
                                     none="chosen per step")
     car: object = _opt(None, "-", "car", "shipped car or TOML file",
@@ -86,10 +99,13 @@ class EnvConfig:
     randomize_ranges: tuple = _opt(tuple(RANDOMIZE_RANGES.items()), "-", "ranges",
                                    "uniform; None: fixed")
     reward_weights: tuple = _opt((), "-", "weights", "overrides of the format's weights")
-    distance: float | None = _opt(None, "m", _POSITIVE, "goal distance", none="the format's")
-    time_limit: float | None = _opt(None, "s", _POSITIVE, "race time limit", none="the format's")
-    energy_budget_Wh: float | None = _opt(None, "Wh", _POSITIVE, "battery energy budget",
-                                          none="the format's")
+    distance: float | None = _opt(None, "m", Range(0.0, DISTANCE_MAX, lo_open=True, why=(
+        "also reachable within the time limit at the car's top speed")), "goal distance",
+        none="the format's")
+    time_limit: float | None = _opt(None, "s", Range(0.0, TIME_LIMIT_MAX, lo_open=True, why=(
+        "11.6 days; a whole number of control steps")), "race time limit", none="the format's")
+    energy_budget_Wh: float | None = _opt(None, "Wh", Range(*BUDGET_RANGE_WH, why=(
+        "3.6 mJ to 1 MWh")), "energy budget", none="the format's")
     track: object = _opt(None, "-", "track", "circuits: the road", none="the format's")
     laps: int | None = _opt(None, "-", "laps", "circuits: laps to race", none="the format's")
     stop_zone: tuple | None = _opt(None, "m", "stop_zone", "circuits: stop in it each lap",
@@ -250,7 +266,7 @@ def _weights(path, value) -> tuple:
     if not isinstance(value, dict):
         raise ValueError(f"{path} = {value!r}: must be a dict over {', '.join(_WEIGHTS)}")
     RewardWeights().replace(**value)
-    return tuple(value.items())
+    return tuple((k, float(v)) for k, v in value.items())   # numpy's numbers too
 
 
 def _short(value) -> str:
@@ -339,7 +355,8 @@ def _wind_ranges(path, value) -> tuple:
 # --- the docstring table -------------------------------------------------------------------------
 _ALLOWED = {"bool": "True, False", "car": "CarParams, name, path",
             "ranges": "name -> (lo, hi) or None",
-            "weights": "part -> >= 0", "track": "Track, name, path", "laps": "[1, 1000]",
+            "weights": f"part -> [0, {MAX_WEIGHT:g}]", "track": "Track, name, path",
+            "laps": "[1, 1000]",
             "stop_zone": "(start, end) m", "wind": "dict", "wind_ranges":
             "name -> (lo, hi) or None"}
 

@@ -20,8 +20,8 @@ from gymnasium import spaces
 
 from .actions import ACTION_NAMES
 from .config import RANDOMIZE_RANGES, EnvConfig, car_params, default_config
-from .fleet import Cars, Configured, ResetNeeded, make_renderer, render_modes, reset_config
-from .fleet import resolve_config
+from .fleet import Cars, Configured, ResetNeeded, action_array, make_renderer, render_modes
+from .fleet import reset_config, resolve_config
 from .params import CarParams
 from .tasks import CIRCUIT_OBS_NAMES, CIRCUIT_OBS_UNITS, OBS_NAMES, OBS_UNITS
 
@@ -61,16 +61,6 @@ def decode_obs(obs, env_or_config=None) -> dict:
             for i, name in enumerate(task.names)}
 
 
-def _action_array(action) -> np.ndarray:
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (2,):
-        if a.size != 2:
-            raise ValueError(f"action = {action!r}: must have 2 components (voltage, brake), "
-                             f"got shape {a.shape}")
-        a = a.reshape(2)
-    return a
-
-
 class MVMRaceEnv(Configured, gym.Env):
     """
     ## Description
@@ -100,9 +90,12 @@ class MVMRaceEnv(Configured, gym.Env):
 
     a1 <= 0 does not brake, so the zero action (half voltage, no brake) drives and a
     zero-mean policy finishes. Finite values outside [-1, 1] are clipped; NaN or inf raises a
-    ValueError naming the component. The mapping and its inverses (`volts_to_action`,
-    `brake_to_action`) are in `mvm_env.actions`. The applied physical values are in
-    `info["V"]` and `info["M_brake"]` (V is 0 once an energy budget is spent).
+    ValueError naming the component. An action is 2 real numbers: ints or floats, Python's or
+    numpy's, in any container np.asarray reads (list, tuple, array of any shape with 2
+    entries); bool (a flag is no level), complex, strings and other objects raise a ValueError
+    naming the action, its value, the shape and the Box. The mapping and its inverses
+    (`volts_to_action`, `brake_to_action`) are in `mvm_env.actions`. The applied physical
+    values are in `info["V"]` and `info["M_brake"]` (V is 0 once an energy budget is spent).
 
     ## Observation Space
 
@@ -234,15 +227,15 @@ class MVMRaceEnv(Configured, gym.Env):
     | Key | Default | Allowed | Meaning |
     |-----|---------|---------|---------|
     | format | 'Sprint' | a name in tasks.FORMATS | race format (or a RaceFormat) |
-    | control_dt | 0.1 | (0, 10] s | an action is held this long |
+    | control_dt | 0.1 | [0.0001, 10] s | an action is held this long |
     | physics_dt | None | [1e-06, 10] s, None | fixed RK4 step (None: chosen per step) |
     | car | None | CarParams, name, path, None | shipped car or TOML file (None: the default car) |
     | randomize | False | True, False | draw a car from randomize_ranges at reset |
     | randomize_ranges | RANDOMIZE_RANGES | name -> (lo, hi) or None | uniform; None: fixed |
-    | reward_weights | {} | part -> >= 0 | overrides of the format's weights |
-    | distance | None | (0, inf] m, None | goal distance (None: the format's) |
-    | time_limit | None | (0, inf] s, None | race time limit (None: the format's) |
-    | energy_budget_Wh | None | (0, inf] Wh, None | battery energy budget (None: the format's) |
+    | reward_weights | {} | part -> [0, 1e+06] | overrides of the format's weights |
+    | distance | None | (0, 1e+08] m, None | goal distance (None: the format's) |
+    | time_limit | None | (0, 1e+06] s, None | race time limit (None: the format's) |
+    | energy_budget_Wh | None | [1e-06, 1e+06] Wh, None | energy budget (None: the format's) |
     | track | None | Track, name, path, None | circuits: the road (None: the format's) |
     | laps | None | [1, 1000], None | circuits: laps to race (None: the format's) |
     | stop_zone | None | (start, end) m, None | circuits: stop in it each lap (None: the format's) |
@@ -250,8 +243,12 @@ class MVMRaceEnv(Configured, gym.Env):
     | wind_ranges | WIND_RANGES | name -> (lo, hi) or None | circuits: uniform draws; None: fixed |
 
     An explicit physics_dt is shrunk to the nearest step dividing control_dt (and must not
-    exceed it); time_limit must be a whole number of control steps. `env.config` is the
-    resolved config as a dict, `env.env_config` as the frozen EnvConfig.
+    exceed it); time_limit must be a whole number of control steps; a distance must be
+    reachable within the time limit at the car's top speed (the last knot of motor.M_res at
+    the wheel, omega tyre.R / i12; a freewheel car: at least its tail wind). control_dt is at
+    least 1e-4 s: a step near an energy budget is cut into 100 parts of at least the
+    integrator's smallest step, 1e-6 s. Numbers may be numpy's (np.float32, np.int64, ...).
+    `env.config` is the resolved config as a dict, `env.env_config` as the frozen EnvConfig.
     `reset(options={"config": {...}})` changes the config for this and later episodes.
 
     `render_mode`: "rgb_array" returns (H, W, 3) uint8 frames (needs matplotlib, `pip install
@@ -328,10 +325,10 @@ class MVMRaceEnv(Configured, gym.Env):
             raise ResetNeeded("MVMRaceEnv: call reset() before step() (the episode has not "
                               "started or has ended)")
         cars = self._cars
-        if type(action) is np.ndarray and action.shape == (2,):
+        if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
             cars.A[0] = action            # fast path: converts float32 -> float64 in place
         else:
-            cars.A[0] = _action_array(action)
+            cars.A[0] = action_array(action, (2,))
         cars.step(batch=False)
         terminated = bool(cars.term[0])
         info = cars.info(0)

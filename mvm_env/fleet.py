@@ -13,6 +13,8 @@ physics, rewards and episode ends bit for bit:
   ``reset_row(j, rng)`` restarts car j (a new randomised car when the config says so);
   ``reset_info(j)`` is its reset info. ``set_setup(setup)`` switches the config.
 * ``kernel_for(parallel, n)``: "batch" or "parallel" (numba prange, n >= PARALLEL_MIN_ENVS).
+* ``action_array(action, shape, where)``: an adapter's action(s) checked (real numbers of the
+  shape) and as float64, for ``cars.A`` (a float ndarray of the right shape may go in directly).
 * ``reset_config(adapter, options)``: reset(options={"config": {...}}) for an adapter that
   keeps ``_setup``, ``_cars`` and ``metadata``.
 * ``make_renderer(render_mode, setup)`` and ``render_modes(declared, render_mode)``.
@@ -27,6 +29,7 @@ from __future__ import annotations
 import functools
 import importlib.util
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,8 +43,8 @@ from .physics import N_STATE, pack, rk4_period, rk4_period_batch, rk4_period_bat
 from .physics import layout as L
 from .tasks import N_RACE, R_CUT, R_E, R_K, R_M, R_PARTS, R_T, R_V, R_VS, R_X, WH
 
-__all__ = ["PARALLEL_MIN_ENVS", "Cars", "Configured", "ResetNeeded", "Setup", "kernel_for",
-           "make_renderer", "render_modes", "reset_config", "resolve_config"]
+__all__ = ["PARALLEL_MIN_ENVS", "Cars", "Configured", "ResetNeeded", "Setup", "action_array",
+           "kernel_for", "make_renderer", "render_modes", "reset_config", "resolve_config"]
 
 #: With this many cars or more the batch is spread over the cores (numba prange) by default.
 PARALLEL_MIN_ENVS = 64
@@ -143,10 +146,86 @@ def resolve_config(config: dict | EnvConfig | None = None,
                               distance=cfg.distance, time_limit=cfg.time_limit,
                               energy_budget_Wh=cfg.energy_budget_Wh,
                               weights=dict(cfg.reward_weights), course=course)
+    if cfg.distance is not None:
+        v_top, why = _top_speed(params, ranges)
+        reach = v_top * task.time_limit
+        if not cfg.distance <= reach * (1.0 + 1e-12):
+            raise ValueError(f"config['distance'] = {cfg.distance} m: unreachable within the "
+                             f"time limit of {task.time_limit:g} s: at the car's top speed "
+                             f"{v_top:.3g} m/s ({why}) it covers at most {reach:.4g} m; must be "
+                             f"<= {reach:.4g} m")
     wind = None if cfg.wind is None else conditions.Wind(**dict(cfg.wind))
     wind_ranges = cfg.wind_ranges if (course is not None and cfg.randomize) else ()
     return Setup(cfg, fmt.name, task, params, p, tab, cdt, dt, n_fixed, budget_parts,
                  ranges, task.n_limit + 10, track, wind, wind_ranges)
+
+
+def action_array(action, shape: tuple, where: str = "action") -> np.ndarray:
+    """An action (shape (2,)) or a batch (shape (n, 2)) as float64, or a ValueError naming
+    ``where``, the value, the expected shape and the Box.
+
+    Real numbers only: Python and numpy ints and floats (also an object array of them, and
+    anything np.asarray turns into such an array); not bool (a flag is no level), complex,
+    strings or other objects. A single action may come in any shape of 2 entries ((1, 2),
+    (2, 1)); a batch must have ``shape``. Finiteness is checked in the step
+    (``tasks.apply_actions``), which names the component.
+    """
+    per_env = " per env" if len(shape) > 1 else ""
+    box = (f"real numbers (voltage, brake{per_env}) of shape {shape} in the Box [-1, 1] "
+           "(finite values outside are clipped)")
+    head = f"{where} = {_short(action)}: must be {box}"
+    try:
+        a = np.asarray(action)
+    except (ValueError, TypeError) as e:      # ragged lists
+        raise ValueError(f"{head}; got a {type(action).__name__} that is not an array of "
+                         f"numbers ({e})") from None
+    kind = a.dtype.kind
+    if a.ndim == 0 and kind in "OSU":
+        raise ValueError(f"{head}; got a {type(action).__name__}")
+    if kind == "O":   # numbers numpy keeps as objects (huge ints, mixed types): each a real
+        for v in a.flat:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+                raise ValueError(f"{head}; got a {type(v).__name__} ({_short(v)}) in it")
+        try:
+            a = a.astype(np.float64)
+        except OverflowError:
+            raise ValueError(f"{head}; got a number too large for a float") from None
+    elif kind not in "iuf":
+        raise ValueError(f"{head}; got dtype {a.dtype}")
+    if a.shape != shape:
+        if len(shape) > 1 or a.size != 2:
+            need = "have 2 components, " if len(shape) == 1 else ""
+            raise ValueError(f"{where} = {_short(action)}: must {need}be {box}; got shape "
+                             f"{a.shape}")
+        a = a.reshape(shape)
+    return a.astype(np.float64, copy=False)
+
+
+def _short(value) -> str:
+    """repr of a value for a message, long ones shortened."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _top_speed(params: CarParams, ranges: tuple) -> tuple[float, str]:
+    """A bound on the car's speed [m/s] on the straight, flat road, and where it comes from.
+
+    A coupled rotor turns with the rear wheels (faster than the car while driving), and the
+    physics stops with a PhysicsError past the last knot of motor.M_res. A freewheel car's
+    wheels may overrun the rotor: a tail wind (the car's, or its randomised extreme) pushes it
+    up to the wind's speed.
+    """
+    omega = params.motor.M_res.x[-1]
+    v = omega * params.tyre.R / params.powertrain.i12
+    why = f"motor.M_res ends at {omega:g} rad/s, x tyre.R / powertrain.i12"
+    if params.powertrain.freewheel:
+        tail = -params.air.v_wind
+        for key, lo, _ in ranges:
+            if key == "v_wind":
+                tail = max(tail, -lo)
+        if tail > v:
+            return tail, f"the tail wind of a freewheel car: air.v_wind = {-tail:g} m/s"
+    return v, why
 
 
 def _course(cfg: EnvConfig, fmt: tasks.RaceFormat) -> tasks.Course | None:

@@ -21,7 +21,7 @@ PhysicsError. On top, whole-car rules: the four wheels weigh less than the car, 
 low enough for the load-transfer loop, a wheel's inertia is at most m R^2 (its mass at the
 tyre radius), the motor tables cover the largest current, and the
 Pacejka curve is a friction curve (checked before the ranges of c2 and c4, as it names the
-actual problem). Tables hold 1 to 10,000 finite knots with strictly increasing x within
+actual problem). Tables hold 2 to 10,000 finite knots with strictly increasing x within
 |x| <= 1e8 and y in the table's range (inductances in (0, 1] H, M_res in [0, 1000] N*m, mu_roll
 in [0, 1]). Arithmetic errors of the checks (overflow, division by zero) are ParameterErrors.
 
@@ -412,9 +412,13 @@ def _check_table(path, value, meta):
     if x.ndim != 1 or y.ndim != 1:
         raise ParameterError(f"{path}: x and y must be flat sequences of numbers, got arrays of "
                              f"shape {x.shape} and {y.shape}")
-    if len(x) != len(y) or len(x) < 1:
+    if len(x) != len(y):
         raise ParameterError(f"{path}: x has {n_x} values, y has {n_y}; "
-                             "they must be equal in length and non-empty")
+                             "they must be equal in length")
+    if len(x) < 2:   # the kernels interpolate between two knots (lookup.py)
+        raise ParameterError(f"{path}: {len(x)} knot{'' if len(x) == 1 else 's'} (x = "
+                             f"{_list(x)}, y = {_list(y)}); a table needs 2 to "
+                             f"{TABLE_MAX_KNOTS} knots (a constant: two knots with the same y)")
     if len(x) > TABLE_MAX_KNOTS:
         raise ParameterError(f"{path}: {len(x)} knots; a table may have at most "
                              f"{TABLE_MAX_KNOTS}")
@@ -672,23 +676,40 @@ class CarParams:
 
     @classmethod
     def from_toml(cls, path) -> "CarParams":
-        """Load a car from TOML; keys missing from the file keep their defaults."""
+        """Load a car from TOML; keys missing from the file keep their defaults.
+
+        Any subset of the keys is a car: a file of a few overrides (``data/cars/freewheel.toml``)
+        or a written file with keys taken out. A cut-off file is refused where it can be told:
+        a file that starts with the line ``to_toml`` writes first (``TOML_HEADER``) is that
+        writer's output, which always holds every key, in one order, and ends with a newline;
+        it is refused as cut off (a truncated copy or download) if it does not end with a
+        newline, or if its keys are only the writer's first ones (a cut after a line end).
+        A hand-written file cut inside a number (``M_brake_max = 5`` from 500) is a valid,
+        complete-looking file and cannot be told apart.
+        """
         path = Path(path)
         try:
-            data = tomllib.loads(path.read_text())
+            text = path.read_text()
         except FileNotFoundError:
             raise ParameterError(f"{path}: parameter file not found") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ParameterError(f"{path}: not valid TOML ({e})") from None
         except (OSError, UnicodeDecodeError) as e:
             raise ParameterError(f"{path}: cannot read the parameter file ({e})") from None
+        written = text.startswith(TOML_HEADER) or (len(text) >= 9 and TOML_HEADER.startswith(text))
+        if written:
+            _check_not_cut(path, text)
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ParameterError(f"{path}: not valid TOML ({e})") from None
+        if written:
+            _check_all_keys(path, data)
         return cls.from_dict(data, where=str(path))
 
     def to_toml(self, path) -> None:
         Path(path).write_text(self.to_toml_string())
 
     def to_toml_string(self) -> str:
-        lines = ["# mvm-env car parameters (SI units); see PARAMETERS.md for provenance"]
+        lines = [TOML_HEADER]
         tables = []
         for unit, values in self.to_dict().items():
             lines.append(f"\n[{unit}]")
@@ -709,6 +730,54 @@ class CarParams:
             lines.append(f"x = {[float(a) for a in v['x']]!r}")
             lines.append(f"y = {[float(a) for a in v['y']]!r}")
         return "\n".join(lines) + "\n"
+
+
+#: the first line of every file ``CarParams.to_toml`` writes (``from_toml`` knows its files by it)
+TOML_HEADER = "# mvm-env car parameters (SI units); see PARAMETERS.md for provenance"
+_CUT = "the file looks cut off (a truncated copy or download?)"
+
+
+def _writer_keys() -> list:
+    """The keys ``to_toml`` writes, in its order: unit.field, then every table's .x and .y."""
+    keys, tables = [], []
+    for unit, cls in UNITS.items():
+        for f in fields(cls):
+            if f.metadata["rule"] == "table":
+                tables += [f"{unit}.{f.name}.x", f"{unit}.{f.name}.y"]
+            else:
+                keys.append(f"{unit}.{f.name}")
+    return keys + tables
+
+
+def _check_not_cut(path, text: str) -> None:
+    """A file of the writer's ends with a newline (see ``CarParams.from_toml``)."""
+    if text.endswith("\n"):
+        return
+    if "\n" not in text:
+        raise ParameterError(f"{path}: only the beginning of the first line CarParams.to_toml "
+                             f"writes ({text!r}); {_CUT}")
+    last = text.rsplit("\n", 1)[1]
+    raise ParameterError(f"{path}: does not end with a newline, as every file CarParams.to_toml "
+                         f"writes does (its first line says it wrote this one): the last line "
+                         f"{_show(last)} may be cut short; {_CUT}. Write it again (a file of "
+                         "your own: end it with a newline, or drop the first line)")
+
+
+def _check_all_keys(path, data: dict) -> None:
+    """A file of the writer's holds every key; the writer's first k keys only is a cut."""
+    have = set()
+    for unit, values in data.items():
+        for key, v in (values.items() if isinstance(values, dict) else ()):
+            have.update((f"{unit}.{key}.{c}" for c in v) if isinstance(v, dict)
+                        else (f"{unit}.{key}",))
+    order = _writer_keys()
+    k = len(have)
+    if k < len(order) and have == set(order[:k]):
+        after = "has none of its keys" if k == 0 else f"ends after {order[k - 1]}"
+        raise ParameterError(f"{path}: {after} and lacks {order[k]} and the {len(order) - k - 1} "
+                             "keys after it, which CarParams.to_toml always writes (its first "
+                             f"line says it wrote this file); {_CUT}. Write it again (a file of "
+                             "a few overrides: drop the first line)")
 
 
 #: cars shipped with the package, by name (``load_car``): "default" is ``CarParams()``; the

@@ -104,6 +104,7 @@ All weights are dimensionless; the defaults are in ``FORMATS`` and can be overri
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
@@ -136,6 +137,8 @@ from .conditions import gust_normals
 from .physics.tyre import slip
 
 WH = 3600.0  # [J / Wh]
+#: the largest reward weight (the defaults are 1; w_f's derived part is about 27 in Eco)
+MAX_WEIGHT = 1e6
 
 
 @dataclass(frozen=True)
@@ -153,9 +156,15 @@ class RewardWeights:
         for k, v in changes.items():
             if k not in names:
                 raise ValueError(f"reward_weights: unknown key {k!r} (valid: {', '.join(names)})")
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v < 0:
-                raise ValueError(f"reward_weights.{k} = {v!r}: must be a finite number >= 0")
+            # numpy's numbers are numbers.Real (np.bool_ is not); float() of a huge int overflows
+            ok = isinstance(v, numbers.Real) and not isinstance(v, bool)
+            try:
+                ok = ok and 0.0 <= float(v) <= MAX_WEIGHT
+            except OverflowError:
+                ok = False
+            if not ok:
+                raise ValueError(f"reward_weights.{k} = {v!r}: must be a finite number in "
+                                 f"[0, {MAX_WEIGHT:g}] (larger weights can overflow the reward)")
         return replace(self, **{k: float(v) for k, v in changes.items()})
 
 

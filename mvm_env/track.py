@@ -41,14 +41,17 @@ import io
 import math
 import re
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+from scipy.spatial import cKDTree
 
-__all__ = ["BUILTIN_TRACKS", "Track", "TrackError", "builtin", "get_track", "load_track",
-           "DEFAULT_SMOOTHING_M", "DEFAULT_PATH_SMOOTHING_M", "DEFAULT_DS"]
+__all__ = ["BUILTIN_TRACKS", "Track", "TrackError", "TrackWarning", "builtin", "get_track",
+           "load_track", "plan_crossings", "DEFAULT_SMOOTHING_M", "DEFAULT_PATH_SMOOTHING_M",
+           "DEFAULT_DS"]
 
 #: Names accepted by :func:`builtin` and :func:`get_track`.
 BUILTIN_TRACKS = ("straight", "silesia_ring_2025", "lusail_international")
@@ -72,6 +75,7 @@ CLOSE_GAP_M = 15.0          # closed=None: closed iff first and last point this 
 CLOSE_SLOPE_M = 10.0        # closing a lap: the grade across the gap is that of this much road
 MAX_DS_M = 25.0             # largest grid spacing accepted
 EARTH_RADIUS_M = 6371008.8  # mean Earth radius (IUGG), for the local equirectangular projection
+CROSS_WINDOW_M = 30.0       # plan-view crossings of road closer than this along s are not counted
 
 _SILESIA_SOURCE = (
     "builtin: Shell Eco-marathon Europe 2025 circuit at Silesia Ring (Kamien Slaski, Poland), "
@@ -89,6 +93,15 @@ _FILE_SOURCES = {"silesia_ring_2025": _SILESIA_SOURCE, "lusail_international": _
 
 class TrackError(ValueError):
     """A bad track file or argument; the message names the file, line, column and the rule."""
+
+
+class TrackWarning(UserWarning):
+    """A track that loads but may not be what its file meant: its plan view crosses itself.
+
+    A warning, not an error: a figure-eight circuit crosses itself over a bridge (Suzuka), and
+    the physics follows grade and curvature along s only; two laps in one file or glitched
+    positions cross too.
+    """
 
 
 # --------------------------------------------------------------------------------------------
@@ -404,6 +417,58 @@ class Track:
 # building a Track from raw samples
 # --------------------------------------------------------------------------------------------
 
+def plan_crossings(s, east, north, closed: bool, window: float = CROSS_WINDOW_M) -> np.ndarray:
+    """Where a plan-view path crosses itself: (k, 2) distances s [m] of the two passes of each
+    crossing (k = 0: none), sorted.
+
+    The path's pieces between consecutive points are tested pairwise, but only pairs whose
+    midpoints are within the longest piece (a k-d tree; a few ms for 5000 points) and that are
+    more than ``window`` [m] apart along s (around the lap line too on a closed track, where an
+    integrated path may not meet its start exactly).
+    """
+    s = np.asarray(s, float)
+    p = np.column_stack([np.asarray(east, float), np.asarray(north, float)])
+    a, b = p[:-1], p[1:]
+    reach = float(np.max(np.hypot(*(b - a).T))) * (1.0 + 1e-9)
+    pairs = cKDTree(0.5 * (a + b)).query_pairs(reach, output_type="ndarray")
+    if pairs.size == 0 or not reach > 0.0:
+        return np.zeros((0, 2))
+    i, j = pairs.min(axis=1), pairs.max(axis=1)
+    sep = s[j] - s[i]
+    if closed:
+        sep = np.minimum(sep, s[-1] - sep)
+    i, j = i[sep > window], j[sep > window]
+
+    def side(p0, p1, q):      # > 0: q left of p0 -> p1
+        return ((p1[:, 0] - p0[:, 0]) * (q[:, 1] - p0[:, 1])
+                - (p1[:, 1] - p0[:, 1]) * (q[:, 0] - p0[:, 0]))
+
+    d1, d2 = side(a[i], b[i], a[j]), side(a[i], b[i], b[j])
+    d3, d4 = side(a[j], b[j], a[i]), side(a[j], b[j], b[i])
+    hit = (d1 * d2 <= 0.0) & (d3 * d4 <= 0.0) & ~((d1 == 0.0) & (d2 == 0.0))
+    i, j, d1, d2, d3, d4 = i[hit], j[hit], d1[hit], d2[hit], d3[hit], d4[hit]
+    s_i = s[i] + d3 / (d3 - d4) * (s[i + 1] - s[i])
+    s_j = s[j] + d1 / (d1 - d2) * (s[j + 1] - s[j])
+    out = np.column_stack([s_i, s_j])
+    out = out[np.argsort(out[:, 0], kind="stable")]
+    if len(out) > 1:          # one crossing at a shared point shows in two or more pairs
+        keep = np.ones(len(out), bool)
+        keep[1:] = np.any(np.abs(np.diff(out, axis=0)) > 1e-6 + 1e-9 * s[-1], axis=1)
+        out = out[keep]
+    return out
+
+
+def _warn_crossings(where, s, east, north, closed) -> None:
+    cross = plan_crossings(s, east, north, closed)
+    if len(cross):
+        more = f" (and {len(cross) - 1} more)" if len(cross) > 1 else ""
+        warnings.warn(f"{where}: the plan view crosses itself at s = {cross[0, 0]:.1f} m and "
+                      f"s = {cross[0, 1]:.1f} m{more}; fine for a figure-eight circuit over a "
+                      "bridge (the physics follows grade and curvature along s), else check the "
+                      "file (two laps in one, swapped or glitched positions)", TrackWarning,
+                      stacklevel=3)
+
+
 def _build(*, name, source, closed, s_raw, z_raw, kappa_raw=None, east_raw=None,
            north_raw=None, lap_length=None, smoothing_m, path_smoothing_m, ds, where) -> Track:
     """Resample onto the uniform grid, smooth, integrate. s_raw starts at 0."""
@@ -483,6 +548,7 @@ def _build(*, name, source, closed, s_raw, z_raw, kappa_raw=None, east_raw=None,
         psm = 0.0
     east = _cumtrapz(np.cos(heading), h)
     north = _cumtrapz(np.sin(heading), h)
+    _warn_crossings(where, s, east, north, closed)
     return Track(name=name, source=source, closed=closed, s=s, z=z, grade=grade, kappa=kappa,
                  heading=heading, east=east, north=north, smoothing_m=smoothing_m,
                  path_smoothing_m=psm, z_drift_m=drift)

@@ -30,6 +30,7 @@ from .fleet import (
     Cars,
     Configured,
     ResetNeeded,
+    action_array,
     kernel_for,
     make_renderer,
     render_modes,
@@ -167,11 +168,11 @@ class MVMRaceVectorEnv(Configured, VectorEnv):
         if not self._started:
             raise ResetNeeded("MVMRaceVectorEnv: call reset() before step()")
         cars = self._cars
-        A = np.asarray(actions, dtype=np.float64)
-        if A.shape != (self.num_envs, 2):
-            raise ValueError(f"actions: must have shape ({self.num_envs}, 2) (voltage, brake "
-                             f"per env), got {A.shape}")
-        cars.A[:] = A
+        shape = (self.num_envs, 2)
+        if type(actions) is np.ndarray and actions.shape == shape and actions.dtype.kind == "f":
+            cars.A[:] = actions           # fast path: float32 -> float64 in place
+        else:
+            cars.A[:] = action_array(actions, shape, "actions")
         resetting = self.prev_done
         any_reset = bool(resetting.any())
         if any_reset:

@@ -9,7 +9,8 @@ import pytest
 
 import mvm_env  # noqa: F401  (registers the ids)
 from mvm_env.conditions import WIND_RANGES
-from mvm_env.config import RANDOMIZE_RANGES, EnvConfig, config_table, default_config
+from mvm_env.config import (CONTROL_DT_MIN, RANDOMIZE_RANGES, EnvConfig, config_table,
+                            default_config)
 from mvm_env.env import MVMRaceEnv
 from mvm_env.fleet import resolve_config
 from mvm_env.params import Range
@@ -20,7 +21,8 @@ def test_every_key_has_a_unit_a_rule_and_a_doc():
         meta = f.metadata
         assert meta["unit"] and meta["doc"], f.name
         assert isinstance(meta["rule"], (Range, tuple, str)), f.name
-    assert dataclasses.fields(EnvConfig)[1].metadata["rule"] == Range(0.0, 10.0, lo_open=True)
+    rule = dataclasses.fields(EnvConfig)[1].metadata["rule"]          # control_dt
+    assert (rule.lo, rule.hi, rule.lo_open) == (CONTROL_DT_MIN, 10.0, False)
 
 
 def test_defaults_are_the_old_default_config():
@@ -43,7 +45,7 @@ def test_frozen_and_replace_validates():
     assert dict(cfg.randomize_ranges)["m_driver"] == (60.0, 90.0)      # merged over defaults
     assert cfg.replace(control_dt=0.05).control_dt == 0.05 and cfg.control_dt == 0.1
     with pytest.raises(ValueError, match=r"config\['control_dt'\] = 20.0 s: must be <= 10; "
-                                         r"allowed range \(0, 10\] s"):
+                                         r"allowed range \[0.0001, 10\] s"):
         cfg.replace(control_dt=20)
 
 

@@ -318,6 +318,13 @@ def test_env_case_counts_steps_and_refuses_nan_actions():
     assert r["nan_actions"] > 0 and r["counts"]["nan_action_refused"] == r["nan_actions"]
 
 
+@pytest.mark.parametrize("case", fuzz.INPUT_CASES, ids=[c[0] for c in fuzz.INPUT_CASES])
+def test_fixed_inputs_end_in_an_error_naming_them_or_are_accepted(case):
+    """The harness's INPUT_CASES (tests/test_inputs.py has each case in detail)."""
+    r = fuzz.run_input(case)
+    assert r["cls"] == "ok", r
+
+
 def test_pool_attributes_crashes_and_hangs_to_their_case():
     specs = [{"id": f"self-{i}", "kind": "selftest", "action": a, "timeout": 3.0 if a == "hang"
               else None} for i, a in enumerate(("ok", "segv", "ok", "hang", "exit", "ok"))]

@@ -26,7 +26,8 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from mvm_env import ENV_IDS
-from mvm_env.fleet import Cars, kernel_for, make_renderer, reset_config, resolve_config
+from mvm_env.fleet import (Cars, action_array, kernel_for, make_renderer, reset_config,
+                           resolve_config)
 
 __all__ = ["MVMRaceSB3VecEnv", "make_sb3_vec_env"]
 
@@ -99,10 +100,7 @@ class MVMRaceSB3VecEnv(VecEnv):
 
     def step_wait(self):
         cars = self._cars
-        A = np.asarray(self._actions, dtype=np.float64).reshape(self.num_envs, -1)
-        if A.shape[1] != 2:
-            raise ValueError(f"actions: must have shape ({self.num_envs}, 2), got {A.shape}")
-        cars.A[:] = A
+        cars.A[:] = action_array(self._actions, (self.num_envs, 2), "actions")
         cars.step(batch=True)
         self.steps += 1
         rewards = cars.reward.astype(np.float32)
