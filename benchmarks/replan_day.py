@@ -48,7 +48,7 @@ def cached_optimum(fmt, seed, car, gusts, replayed=False):
 
 def main(argv=None):
     from mvm_env.params import load_car
-    from agents.evaluation.heldout import summarize
+    from agents.evaluation.circuit_metrics import summarize
     from agents.optimal.episode import parse_seeds, read_episode, reference_Wh
     from agents.plan_drivers.plan_tracker import PlanTracker, freewheel_tracker
     from agents.drivers.policy import ObsDecoder

@@ -8,7 +8,8 @@ import pytest
 from mvm_env.conditions import Wind, wind_components
 from mvm_env.fleet import resolve_config
 from mvm_env.track import get_track
-from agents.evaluation.heldout import evaluate, gap_c, headroom, ns_c, summarize, table
+from agents.evaluation.circuit_metrics import gap_c, headroom, ns_c, summarize
+from agents.evaluation.heldout import evaluate, table
 from agents.optimal import episode as E
 from agents.optimal.circuit_spec import (SPEC_TABLE_CASES, STOP_MARGIN, CircuitSpecError,
                                          race_from_env, stop_point)

@@ -8,10 +8,8 @@ Per episode (a condition seed: car, wind and gusts; ``agents.optimal.episode``):
   ``steady-replayed``, ``gusts-replayed``: the lower of that J* and the energy its schedule
   spends in the full car, which the reduced model misjudges by up to 0.2 %);
 * J     the policy's battery energy at the line [Wh], if it finished (else a DNF);
-* G_c = |J*_c - J| / |J*_c|                       energy overspent (``gap_c``);
-* NS_c = (J_ac - J) / (J_ac - J*_c)               0: the adaptive cruise, 1: the optimum
-  (``ns_c``), J_ac the adaptive cruise baseline (tuned on the nominal car) driven in the same
-  episode; only where the headroom (J_ac - J*_c) / J*_c >= ``MIN_HEADROOM`` (2 %), else nan.
+* G_c and NS_c of ``agents.evaluation.circuit_metrics``, NS_c against the adaptive cruise
+  baseline (tuned on the nominal car) driven in the same episode.
 
 A DNF (time limit, missed stop, crash) has no J: it counts in the finish rate, and its G_c and
 NS_c are nan (left out of the means, IQMs and CIs, whose counts are reported); an episode
@@ -45,14 +43,13 @@ from agents.baselines import BASELINES, get_baseline
 from agents.cache import json_default
 from agents.drivers.policy import BasePolicy, FunctionPolicy, ObsDecoder, SB3Policy, SchedulePolicy
 from agents.drivers.rollout import rollout
-from agents.evaluation.scores import bootstrap_ci, iqm
+from agents.evaluation.circuit_metrics import MIN_HEADROOM, gap_c, headroom, ns_c, summarize
 from agents.optimal.episode import HELD_OUT_START, episode_optimum, reference_Wh
 from agents.optimal.freewheel import recorded_schedule
 from agents.registry import load_sb3_policy
 from agents.rl.experiment import ALGOS, load_model
 from mvm_env import CarParams
 
-MIN_HEADROOM = 0.02                      # NS_c only where (J_ac - J*_c) / J*_c >= this
 CIRCUIT_BASELINES = ("constant", "adaptive_cruise", "launch_cruise", "pulse_glide")
 OPEN_LOOP = "open_loop"                  # the nominal optimum's schedule, open loop
 PLAN = "plan_tracker"                    # the nominal optimum's speed profile, closed loop
@@ -65,40 +62,6 @@ REFERENCES = {"steady": "(knows the car and the steady wind)",
               "gusts-replayed": "(knows the gusts too; the lower of J* and its schedule's "
                                 "energy in the full car, in the episode)"}
 REPLAYED = "-replayed"
-
-
-# --- metrics -----------------------------------------------------------------------------------
-def gap_c(J, J_star):
-    """G_c = |J*_c - J| / |J*_c| (nan where J is nan: a DNF)."""
-    J, Js = np.asarray(J, float), np.asarray(J_star, float)
-    return np.abs(Js - J) / np.abs(Js)
-
-
-def headroom(J_ac, J_star):
-    """(J_ac - J*_c) / J*_c: what the adaptive cruise leaves to gain."""
-    return (np.asarray(J_ac, float) - np.asarray(J_star, float)) / np.asarray(J_star, float)
-
-
-def ns_c(J, J_ac, J_star, min_headroom=MIN_HEADROOM):
-    """NS_c = (J_ac - J) / (J_ac - J*_c) where the headroom >= min_headroom, else nan (also nan
-    where J or J_ac is nan: a DNF)."""
-    J, Jac, Js = (np.asarray(a, float) for a in (J, J_ac, J_star))
-    h = headroom(Jac, Js)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = (Jac - J) / (Jac - Js)
-    return np.where(np.isfinite(h) & (h >= min_headroom), out, np.nan)
-
-
-def summarize(values, n_boot=2000, seed=0) -> dict:
-    """mean, IQM and their 95 % bootstrap CIs over the finite values, and their count."""
-    x = np.asarray(values, float)
-    x = x[np.isfinite(x)]
-    if len(x) == 0:
-        return {"n": 0, "mean": math.nan, "mean_ci": (math.nan, math.nan), "iqm": math.nan,
-                "iqm_ci": (math.nan, math.nan)}
-    return {"n": int(len(x)), "mean": float(x.mean()),
-            "mean_ci": bootstrap_ci(x, stat=np.mean, n_boot=n_boot, seed=seed),
-            "iqm": iqm(x), "iqm_ci": bootstrap_ci(x, n_boot=n_boot, seed=seed)}
 
 
 # --- policies ----------------------------------------------------------------------------------
