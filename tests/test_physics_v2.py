@@ -266,12 +266,13 @@ def test_launch_uphill_in_a_curve():
     """10 s launch on a 3 % grade in a 30 m radius curve (a Track built from arrays), the
     brake held for the first 50 ms; without it the car rolls back at once in both models."""
     from mvm_env.simulate import PhysicsError
-    from mvm_env.track import Track
+    from mvm_env.track import Track, TrackWarning
 
     from reference_model import FAULT_ROLLBACK, ReferenceFault
 
     s = np.linspace(0.0, 2000.0, 2001)
-    track = Track.from_arrays(s, 0.03 * s, np.full(s.size, 1.0 / 30.0), smoothing_m=0.0)
+    with pytest.warns(TrackWarning, match="crosses itself"):   # 10 turns of a 30 m circle
+        track = Track.from_arrays(s, 0.03 * s, np.full(s.size, 1.0 / 30.0), smoothing_m=0.0)
     params = CarParams()
     car = car_dict(params)
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mvm_env import CarParams, PhysicsError, simulate
-from mvm_env.track import Track, builtin
+from mvm_env.track import Track, TrackWarning, builtin
 
 V_FULL = 50.9
 G = 9.81
@@ -132,8 +132,9 @@ def test_cornering_drag_and_grip_at_steady_speed():
 def test_leaving_the_road_in_a_corner_is_a_physics_error():
     """A 10 m corner after 100 m of straight: entered at ~10 m/s, v^2 / (g r) > c1 = 0.9."""
     s = np.arange(0.0, 301.0)
-    corner = Track.from_arrays(s, np.zeros(s.size), np.where(s < 100, 0.0, 0.1), name="hairpin",
-                               smoothing_m=0.0)
+    with pytest.warns(TrackWarning, match="crosses itself"):   # 200 m round a 10 m circle
+        corner = Track.from_arrays(s, np.zeros(s.size), np.where(s < 100, 0.0, 0.1),
+                                   name="hairpin", smoothing_m=0.0)
     with pytest.raises(PhysicsError, match=r"off track.*mu_y = v\^2 kappa / g = \d"):
         simulate(20.0, V_FULL, track=corner)
     tel = simulate(20.0, V_FULL, track=circle(10.0))  # on the circle itself the car cannot
