@@ -737,16 +737,17 @@ TOML_HEADER = "# mvm-env car parameters (SI units); see PARAMETERS.md for proven
 _CUT = "the file looks cut off (a truncated copy or download?)"
 
 
-def _writer_keys() -> list:
-    """The keys ``to_toml`` writes, in its order: unit.field, then every table's .x and .y."""
-    keys, tables = [], []
-    for unit, cls in UNITS.items():
-        for f in fields(cls):
-            if f.metadata["rule"] == "table":
-                tables += [f"{unit}.{f.name}.x", f"{unit}.{f.name}.y"]
-            else:
-                keys.append(f"{unit}.{f.name}")
-    return keys + tables
+@functools.cache
+def _writer_keys() -> tuple:
+    """The keys ``to_toml`` writes, in the order of its lines (unit.field, then every table's
+    .x and .y), read off the writer's own output so that the two cannot drift apart."""
+    keys, section = [], None
+    for line in CarParams().to_toml_string().splitlines():
+        if line.startswith("["):
+            section = line[1:line.index("]")]
+        elif section and " = " in line:
+            keys.append(f"{section}.{line.split(' = ', 1)[0]}")
+    return tuple(keys)
 
 
 def _check_not_cut(path, text: str) -> None:

@@ -82,13 +82,13 @@ def tune(name, fmt, params=None, config=None, budget="default", seed=0) -> dict:
     dec = ObsDecoder(cfg)
     make, bounds, x0, names = family(name, fmt, dec)
     if dec.course is not None and dec.course.laps > 3 and len(bounds) > 1:
-        x0 = _lap_warm_start(name, params, cfg, names, bounds) or x0
+        x0 = _lap_warm_start(name, params, cfg, names) or x0
     if x0 is not None:      # the start inside the car's own bounds (a smaller battery's V_batt)
         x0 = [min(max(float(x), lo), hi) for x, (lo, hi) in zip(x0, bounds)]
     if budget == "default" and fmt != "Sprint":
         budget = "long"
         if is_circuit(fmt):
-            laps = cfg.get("laps") or _task_format(fmt).circuit.laps
+            laps = cfg.get("laps") or get_format(fmt).circuit.laps
             budget = "race" if laps > 3 else "circuit"
     b = BUDGETS[budget] if isinstance(budget, str) else budget
     t0 = time.perf_counter()
@@ -106,11 +106,11 @@ def tune(name, fmt, params=None, config=None, budget="default", seed=0) -> dict:
             "budget": budget if isinstance(budget, str) else dict(budget)}
 
 
-def _lap_warm_start(name, params, cfg, names, bounds):
+def _lap_warm_start(name, params, cfg, names):
     """x0 for a many-lap circuit race: the cached one-lap tuning of the same car, track and
     stop zone (SilesiaLap, or SilesiaStop with a stop zone), if there is one."""
     cfg1 = {k: v for k, v in cfg.items() if k not in ("laps", "time_limit", "car")}
-    stop = cfg.get("stop_zone") or _task_format(cfg["format"]).circuit.stop_zone
+    stop = cfg.get("stop_zone") or get_format(cfg["format"]).circuit.stop_zone
     cfg1["format"] = "SilesiaStop" if stop else "SilesiaLap"
     try:
         e = tuned_entry(name, cfg1["format"], params, cfg1, tune_missing=False)
@@ -119,7 +119,7 @@ def _lap_warm_start(name, params, cfg, names, bounds):
     p = e["params"]
     if not all(k in p for k in names):
         return None
-    return [min(max(float(p[k]), lo), hi) for k, (lo, hi) in zip(names, bounds)]
+    return [float(p[k]) for k in names]             # tune() puts it inside the bounds
 
 
 def grid_refine_call(make, bounds, cfg, grid):
@@ -139,9 +139,6 @@ def task_config(fmt, config):
     cfg["format"] = fmt
     return cfg
 
-
-def _task_format(fmt):
-    return get_format(fmt)
 
 
 def config_key(cfg) -> str:
@@ -211,8 +208,6 @@ def tuned_entry(name, fmt, params=None, config=None, *, cache_dir=None, tune_mis
                 timespec="seconds")}
         write_json(path, data, indent=1, default=float)
     return res
-
-
 
 
 def tuned_policy(name, fmt, params=None, config=None, **kw):
