@@ -37,6 +37,7 @@ from gymnasium.error import ResetNeeded as _GymResetNeeded
 
 from . import conditions, tasks
 from .actions import ACTION_NAMES
+from .compile_notice import announce
 from .config import RANDOMIZE_FIELDS, EnvConfig, car_params, unknown_key
 from .params import CarParams, ParameterError
 from .physics import N_STATE, pack, rk4_period, rk4_period_batch, rk4_period_batch_parallel
@@ -328,11 +329,13 @@ class Cars:
         """Every car over T [s]: n_fixed steps of T / n_fixed, or (0) the step per period."""
         s = self.setup
         if self.kernel == "single":
+            announce(rk4_period)
             self.n_used[0] += rk4_period(self._y0, self.V[0], self.M[0], self._p0, self.tab, T,
                                          n_fixed)
             return
         n_used = np.zeros(self.n, dtype=np.int64)
         kernel = rk4_period_batch_parallel if self.kernel == "parallel" else rk4_period_batch
+        announce(kernel)
         kernel(self.Y, self.V, self.M, self.P, s.tab, T, n_fixed, n_used)
         self.n_used += n_used
 

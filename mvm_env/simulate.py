@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compile_notice import announce
 from .params import CarParams, load_car
 from .physics import N_STATE, OUTPUT_NAMES, STATE_NAMES, evaluate, pack, run_schedule
 from .physics.step_size import H_MIN
@@ -295,6 +296,7 @@ def simulate(duration, voltage, brake_torque=0.0, params: CarParams | None = Non
     Y = np.zeros((1 + n_ctrl * n_rec, N_STATE))
     O = np.zeros((1 + n_ctrl * n_rec, len(OUTPUT_NAMES)))
     n_used = np.zeros(n_ctrl, dtype=np.int64)
+    announce(run_schedule)
     done = run_schedule(y, Vs, Ms, p, tab, control_dt, n_fixed, n_rec, Y, O, n_used)
     if y[L.FAULT] != 0.0:
         c = min(done, n_ctrl - 1)

@@ -136,8 +136,8 @@ def reference_rhs(state, V, M_brake, car, road=(0.0, 0.0), balance="whole_car", 
     # controls: clipped; brake capacities split by the brake balance
     V = _clip(V, 0.0, c["V_batt"])
     M_brake = _clip(M_brake, 0.0, c["M_brake_max"])
-    Mbf = c["brake_balance"] * M_brake
-    Mbb = M_brake - Mbf
+    Mbf0 = c["brake_balance"] * M_brake
+    Mbb0 = M_brake - Mbf0
 
     # road: grade = dz/ds = sin(theta); g_n normal, g_t along the road (uphill > 0)
     g_n = c["g"] * math.sqrt(1.0 - grade * grade)
@@ -187,6 +187,7 @@ def reference_rhs(state, V, M_brake, car, road=(0.0, 0.0), balance="whole_car", 
     def mechanics(N_b):
         """All mechanical quantities for a trial N_b (body load on the rear shaft)."""
         q = {}
+        Mbf, Mbb = Mbf0, Mbb0                       # the driver's hill hold may add to them
         N_f = m0 * g_n - N_b                        # VIII (with grade)
         F_nf = N_f + m_f * g_n                      # II
         F_nb = N_b + m_b * g_n                      # V
@@ -209,7 +210,19 @@ def reference_rhs(state, V, M_brake, car, road=(0.0, 0.0), balance="whole_car", 
             dG_f = min(F_need - dG_b, max(cap_f, 0.0))
             F_tb += dG_b
             F_tf -= dG_f
-            if F_need - dG_b - dG_f > 0.0:
+            short = F_need - dG_b - dG_f
+            if short > 0.0 and wf <= 0.0 and wb <= 0.0 and V > 0.0:
+                # hill hold: the driver brakes while the current builds, if the motor's torque
+                # at the stall current of this V, less its friction, will lift the car
+                I_stall = V / (R_m + R_bat_eff)
+                M_stall = interp(I_stall, c["L_sr"]) * I_stall ** 2
+                if eta * i12 * (M_stall - M_res) > R * F_need + M_rollf + M_rollb:
+                    bal = c["brake_balance"]
+                    Mbf, Mbb = Mbf + bal * short * R, Mbb + (1.0 - bal) * short * R
+                    F_tf -= bal * short
+                    F_tb += (1.0 - bal) * short
+                    short = 0.0
+            if short > 0.0:
                 rest = FAULT_ROLLBACK
                 a = (F_tb - F_tf - F_air - F_c - m_tot * g_t) / m_tot
             else:
@@ -354,7 +367,7 @@ def reference_rhs(state, V, M_brake, car, road=(0.0, 0.0), balance="whole_car", 
         V=V, M_brake=M_brake, d=d, g_n=g_n, g_t=g_t, slip_f=slip_f, slip_b=slip_b,
         mu_f=mu_f, mu_b=mu_b, mu_y=mu_y, e=e, F_c=F_c, F_air=F_air, omega_motor=w_m,
         M_em=M_em, M_res=M_res, L_sr=L_sr, L_d=L_d, R_m=R_m,
-        M_brakef_cap=Mbf, M_brakeb_cap=Mbb,
+        M_brakef_cap=Mbf0, M_brakeb_cap=Mbb0,
     )
     return out
 

@@ -263,8 +263,10 @@ def test_accelerate_then_brake_to_a_stop():
 
 
 def test_launch_uphill_in_a_curve():
-    """10 s launch on a 3 % grade in a 30 m radius curve (a Track built from arrays), the
-    brake held for the first 50 ms; without it the car rolls back at once in both models."""
+    """10 s launch at full voltage on a 3 % grade in a 30 m radius curve (a Track built from
+    arrays), from rest with no brake: both models hold the car while the current builds (the
+    hill hold, docs/physics.md section 8) and agree on the launch; at 2 V, whose stall torque
+    cannot lift the grade, both roll back at once."""
     from mvm_env.simulate import PhysicsError
     from mvm_env.track import Track, TrackWarning
 
@@ -282,17 +284,80 @@ def test_launch_uphill_in_a_curve():
 
     assert road(100.0) == pytest.approx((0.03, 1.0 / 30.0), rel=1e-12)
     with pytest.raises(PhysicsError, match="rolls back"):
-        simulate(1.0, V_FULL, params=params, track=track)
+        simulate(1.0, 2.0, params=params, track=track)
     with pytest.raises(ReferenceFault) as info:
-        reference_simulate(0.01, lambda t: V_FULL, car=car, road_fn=road)
+        reference_simulate(0.01, lambda t: 2.0, car=car, road_fn=road)
     assert info.value.code == FAULT_ROLLBACK
 
-    def M(t):
-        return 550.0 if t < 0.05 else 0.0
-
-    tel = simulate(10.0, V_FULL, M, params=params, track=track)
-    ref = reference_simulate(10.0, lambda t: V_FULL, M, car=car, road_fn=road,
-                             t_eval=np.asarray(tel.t), breaks=[0.05])
+    tel = simulate(10.0, V_FULL, params=params, track=track)
+    ref = reference_simulate(10.0, lambda t: V_FULL, car=car, road_fn=road,
+                             t_eval=np.asarray(tel.t))
+    assert tel.x[-1] > 30.0 and tel.v.min() >= 0.0
     assert np.abs(ref["v"] - tel.v).max() <= 1e-5
     assert np.abs(ref["E_pot"] - tel.E_pot).max() <= 1e-5 * ref["E_pot"][-1]
     assert np.abs(ref["E_corner"] - tel.E_corner).max() <= 1e-5 * ref["E_corner"][-1]
+
+
+def test_hill_start_at_full_voltage_against_the_reference():
+    """Full voltage from rest on +2 %, no brake: held at exactly x = 0 while the current builds,
+    then the same launch as the reference model (its own loop, solved by Brent, and a
+    stiff Radau integration), with the energy audit closed."""
+    from mvm_env.simulate import PhysicsError
+    from mvm_env.track import Track
+
+    s = np.arange(0.0, 1001.0)
+    track = Track.from_arrays(s, 0.02 * s, name="hill 2 %", smoothing_m=0.0)
+    params = CarParams()
+    with pytest.raises(PhysicsError, match="rolls back"):    # no drive: nothing holds +2 %
+        simulate(0.1, 0.0, params=params, track=track)
+    start = simulate(0.01, V_FULL, params=params, track=track, control_dt=0.01, record_dt=1e-4)
+    assert start.M_brakef[0] != 0.0 and start.M_brakeb[0] != 0.0   # held, no brake commanded
+    turning = start.t[start.omega_b > 0.0]
+    assert 2e-4 <= turning[0] <= 1e-3                   # the drive comes in within a millisecond
+    assert start.x[start.t < turning[0]].max() == 0.0
+    tel = simulate(5.0, V_FULL, params=params, track=track, record_dt=0.001)
+    ref = reference_simulate(5.0, lambda t: V_FULL, car=car_dict(params),
+                             road_fn=lambda x: (0.02, 0.0), t_eval=np.asarray(tel.t),
+                             method="Radau", rtol=1e-9)
+    # of the largest value; the current errs most in its first millisecond, 6e-4 A of 100 A
+    for k, tol in (("v", 1e-6), ("x", 1e-6), ("I", 2e-6)):
+        scale = max(np.abs(ref[k]).max(), 1.0)
+        assert np.abs(ref[k] - getattr(tel, k)).max() <= tol * scale, k
+    assert tel.x[-1] > 5.0
+    assert abs(tel.energy_audit().residual_rel) <= 1e-6
+
+
+@pytest.mark.parametrize("paper_body", [False, True])
+def test_the_load_loop_slope_is_the_derivative(paper_body):
+    """The load loop's slope dN_b_next/dN_b and its curvature (derivatives._at_load) against
+    central differences of the loop body itself, over driving, coasting and braking states of
+    a car whose rotor is chained or overruns."""
+    from mvm_env.physics.derivatives import _at_load
+
+    params = CarParams.paper() if paper_body else CarParams()
+    p, tab = pack(params)
+    rng = np.random.default_rng(1)
+    g = p[L.P_G]
+    checked = 0
+    for _ in range(200):
+        v = rng.uniform(0.5, 15.0)
+        omega_f = v / p[L.P_R] * rng.uniform(0.95, 1.05)
+        omega_b = v / p[L.P_R] * rng.uniform(0.9, 1.2)
+        mu_f, mu_b = rng.uniform(-0.3, 0.3), rng.uniform(-0.5, 0.8)
+        free = rng.random() < 0.3
+        M_em = 0.0 if free else rng.uniform(0.0, 30.0)
+        J_rc = 0.0 if free else p[L.P_J_R]
+        M_bf, M_bb = rng.uniform(0.0, 50.0, 2) * (rng.random() < 0.3)
+        args = (p, tab, v, omega_f, omega_b, mu_f, mu_b, rng.uniform(0, 0.01), 1.0, g,
+                g * rng.uniform(-0.02, 0.02), rng.uniform(0.0, 20.0), M_em, rng.uniform(0, 0.5),
+                M_bf, M_bb, J_rc, M_em, 0.0, 0.0)
+        N = rng.uniform(0.3, 0.6) * p[L.P_M0] * g
+        _, slope, curve = _at_load(N, *args)[18:]
+        h = 1e-3
+        up, down = _at_load(N + h, *args), _at_load(N - h, *args)
+        if not np.isfinite(slope):
+            continue                    # a held wheel: the secant's case
+        assert slope == pytest.approx((up[0] - down[0]) / (2 * h), rel=1e-6, abs=1e-9)
+        assert curve == pytest.approx((up[19] - down[19]) / (2 * h), rel=1e-5, abs=1e-12)
+        checked += 1
+    assert checked > 150

@@ -169,6 +169,26 @@ def test_downhill_at_rest_rolls_away_unless_braked():
     assert tel.x[-1] > 30.0 and tel.v.min() >= 0.0
 
 
+def test_a_stop_and_relaunch_on_a_grade():
+    """Up 3 %: drive, brake to a stop and stand with the brake on, then full voltage with the
+    brake released in the same instant. The hill hold keeps the car still while the current
+    builds, and it leaves; with the voltage off instead it rolls back."""
+    def V(t):
+        return 0.0 if 4.0 <= t < 8.0 else V_FULL
+
+    def M(t):
+        return 550.0 if 4.0 <= t < 8.0 else 0.0
+
+    tel = simulate(12.0, V, M, track=hill(0.03), record_dt=0.01)
+    stopped = (tel.t > 7.0) & (tel.t < 8.0)
+    assert tel.v[stopped].max() == 0.0
+    x_stop = tel.x[stopped][0]
+    assert np.all(tel.x[stopped] == x_stop) and tel.v.min() >= 0.0
+    assert tel.x[-1] > x_stop + 5.0
+    with pytest.raises(PhysicsError, match="rolls back"):
+        simulate(12.0, lambda t: 0.0 if t >= 4.0 else V_FULL, M, track=hill(0.03))
+
+
 def test_uphill_costs_what_it_lifts():
     flat = simulate(30.0, 30.0, lambda t: 550.0 if t < 0.2 else 0.0, record_dt=0.1)
     up = simulate(30.0, 30.0, lambda t: 550.0 if t < 0.2 else 0.0, record_dt=0.1, track=hill(0.02))

@@ -2,7 +2,8 @@
 
 Order of evaluation: road (grade, kappa) -> slips (from states) -> Pacejka mu, shrunk by the
 friction ellipse of the corner -> motor torque, air force -> the load-transfer loop (a_s and
-the axle loads, solved for N_b by secant iteration to rounding error) -> current.
+the axle loads, solved for N_b to rounding error: a step on the loop's own quadratic, then
+secant) -> current.
 Every power term of the energy audit is integrated with the state. A freewheel car in its
 overrun mode (y[FREE] = 1, clutch.py) evaluates the rotor on its own (X') and the rear axle
 without the chain (VI'); coupled, and for the paper's car, the arithmetic is the paper's.
@@ -31,10 +32,10 @@ from .layout import (
     P_R_S, P_R_WIRE, P_V_BATT, P_V_EPS, P_V_WIND, P_W, T_MUROLL, V_S, X,
 )
 from .motor import current_rate, electromagnetic_torque, friction_torque, inductances
-from .powertrain import motor_speed
+from .powertrain import chain_factor, motor_speed
 from .rear_wheels import rear_axle_force, rear_wheels
 from .road import road_at
-from .rolling import rolling_torque
+from .rolling import rolling_torque, rolling_torque_slope
 from .tyre import friction_coefficient, slip
 
 _LOOP_ITER = 30
@@ -77,7 +78,7 @@ def _rhs_overrun(y, V, M_brake, p, tab, dy):
 
 @njit(cache=True, inline="always")
 def _at_load(N_b, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_air, M_em,
-             M_res, M_brakef, M_brakeb, J_rc, M_em_body, M_spin):
+             M_res, M_brakef, M_brakeb, J_rc, M_em_body, M_spin, M_stall):
     """Everything that follows from a trial N_b; returns the N_b that IX then asks for first.
 
     M_em, M_res, J_rc: the rotor as the chain carries it (0, 0, 0 for an overrunning rotor);
@@ -87,6 +88,10 @@ def _at_load(N_b, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_
     Rest (v_s <= 0): static friction holds the car where its brakes, rolling and motor can
     (a_s = 0 with the static ground forces, rear axle first); beyond that, uphill, it rolls
     back (a fault: the model is one of forward motion), downhill it starts rolling.
+    M_stall: the motor's torque at the stall current of this voltage, less its friction. A car
+    at rest whose stall drive will start it up the grade is held, as a driver's brake would
+    hold it while the current builds: the brakes take the deficit (no work at rest) until the
+    drive does.
     """
     R, i12, eta = p[P_R], p[P_I12], p[P_ETA]
     m0, m_f, m_b = p[P_M0], p[P_M_F], p[P_M_B]
@@ -99,7 +104,7 @@ def _at_load(N_b, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_
     F_cf = cd * F_nf                                     # cornering drag at the contacts
     F_cb = cd * F_nb
     M_rollf = rolling_torque(F_nf, R, tab, T_MUROLL, p[P_ROLL_SCALE])
-    M_rollb = rolling_torque(F_nb, R, tab, T_MUROLL, p[P_ROLL_SCALE])
+    M_rollb, dM_rollb, d2M_rollb = rolling_torque_slope(F_nb, R, tab, T_MUROLL, p[P_ROLL_SCALE])
     a_s = (F_tb - F_tf - F_air - F_cf - F_cb - m_tot * g_t) / m_tot   # I + IV + VII
     rolled_back = False
     if v_s <= 0.0 and a_s != 0.0:
@@ -117,6 +122,12 @@ def _at_load(N_b, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_
                 dG_b = min(need, room_b)
                 F_tb += dG_b
                 F_tf -= need - dG_b
+            elif at_rest and eta * i12 * M_stall > need * R + M_rollf + M_rollb:
+                hold = need - room_b - room_f             # the driver's brake, by its balance
+                F_tb += room_b + (1.0 - p[P_BALANCE]) * hold
+                F_tf -= room_f + p[P_BALANCE] * hold
+                M_brakef += p[P_BALANCE] * hold * R
+                M_brakeb += (1.0 - p[P_BALANCE]) * hold * R
             else:
                 rolled_back = True
             a_s = 0.0
@@ -138,8 +149,36 @@ def _at_load(N_b, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_
         M_body += M_spin
     N_b_next = rear_shaft_load(a_s, g_n, g_t, F_air, M_body, F_cf + F_cb, R, m0, p[P_L_F],
                                p[P_L_B], p[P_W])
+    # dN_b_next/dN_b and its curvature, moving and both wheels free (else NaN: the caller
+    # falls back to the secant). N_b moves load between the axles: F_tf, F_tb by mu_f, mu_b,
+    # a_s by their difference, M_body (whole car) through eps_b; F_cf + F_cb stays the same.
+    slope, curve = math.nan, 0.0
+    if v_s > 0.0 and not (omega_f <= 0.0 and eps_f == 0.0) and not (
+            omega_b <= 0.0 and eps_b == 0.0):
+        l = p[P_L_F] + p[P_L_B]
+        dM_body = 0.0
+        if p[P_BODY_PAPER] == 0.0 and J_rc != 0.0:
+            B = M_rollb + M_brakeb + F_tb * R
+            k = chain_factor((M_em - M_res) * p[P_J_B] + J_rc * i12 * B, eta)
+            c = J_rc * i12 * (1.0 - k * i12) / (p[P_J_B] + k * J_rc * i12 * i12)   # per dB
+            dM_body = -c * (dM_rollb + R * mu_b)
+            curve = -c * d2M_rollb / l
+        slope = (p[P_W] * m0 * (mu_b - mu_f) / m_tot + dM_body) / l
     return (N_b_next, a_s, N_f, F_nf, F_nb, F_tf, F_tb, F_cf, F_cb, M_rollf, M_rollb, M_brakef,
-            M_brakeb, eps_f, eps_b, M_load, M_wheel, M_body, rolled_back)
+            M_brakeb, eps_f, eps_b, M_load, M_wheel, M_body, rolled_back, slope, curve)
+
+
+@njit(cache=True, inline="always")
+def _first_step(N0, r0, slope, curve):
+    """The root of N_b_next(N) - N from N0 (residual r0) on its quadratic (exact within a
+    segment of the mu_roll table); with no slope known (NaN), the fixed-point step."""
+    a = 1.0 - slope
+    if not a > 0.0:
+        return N0 + r0
+    d = a * a - 2.0 * curve * r0
+    if d < 0.0:
+        return N0 + r0 / a
+    return N0 + 2.0 * r0 / (a + math.sqrt(d))
 
 
 @njit(cache=True, inline="always")
@@ -187,17 +226,26 @@ def _rhs(y, V, M_brake, p, tab, dy, o, write_o, free):
         if p[P_BODY_PAPER] == 0.0:
             M_spin = p[P_J_R] * eps_r
 
-    # the load-transfer loop: secant on N_b (affine between the kinks of mu_roll and the holds)
+    R_m = p[P_R_S] + p[P_R_R] + p[P_R_WIRE]              # motor loop (wires on the motor side)
+    R_batt = battery_resistance(V, p[P_V_BATT], p[P_R_BATT], p[P_BUCK] != 0.0)
+    M_stall = 0.0                                        # at rest only: the drive to come
+    if v_s <= 0.0 and V > 0.0:
+        I_stall = V / (R_m + R_batt)
+        M_stall = electromagnetic_torque(I_stall, inductances(I_stall, tab)[0]) - M_res
+
+    # the load-transfer loop: a step on N_b with the analytic slope and curvature, then secant
+    # (N_b_next is quadratic between the kinks of mu_roll, k and the holds)
     m0 = p[P_M0]
     N0 = m0 * g_n * p[P_L_F] / (p[P_L_F] + p[P_L_B])
     r = _at_load(N0, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_air, M_em_c,
-                 M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin)
+                 M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin, M_stall)
     r0 = r[0] - N0
     N1 = r[0]
     tol = 1e-13 * (m0 + p[P_M_F] + p[P_M_B]) * g
     if abs(r0) > tol:
+        N1 = _first_step(N0, r0, r[19], r[20])
         r = _at_load(N1, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_air,
-                     M_em_c, M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin)
+                     M_em_c, M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin, M_stall)
         r1 = r[0] - N1
         for _ in range(_LOOP_ITER):
             if abs(r1) <= tol:
@@ -206,20 +254,18 @@ def _rhs(y, V, M_brake, p, tab, dy, o, write_o, free):
             N2 = N1 + r1 if d == 0.0 else N1 - r1 * (N1 - N0) / d
             N0, r0, N1 = N1, r1, N2
             r = _at_load(N1, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_air,
-                         M_em_c, M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin)
+                         M_em_c, M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin, M_stall)
             r1 = r[0] - N1
     else:
         N1 = N0
     (_, a_s, N_f, F_nf, F_nb, F_tf, F_tb, F_cf, F_cb, M_rollf, M_rollb, M_brakef, M_brakeb,
-     eps_f, eps_b, M_load, M_wheel, M_body, rolled_back) = r
+     eps_f, eps_b, M_load, M_wheel, M_body, rolled_back, _, _) = r
     N_b = N1
     if rolled_back:
         fault = F_ROLLBACK
     if F_nf < 0.0 or F_nb < 0.0:
         fault = F_LIFT
 
-    R_m = p[P_R_S] + p[P_R_R] + p[P_R_WIRE]              # motor loop (wires on the motor side)
-    R_batt = battery_resistance(V, p[P_V_BATT], p[P_R_BATT], p[P_BUCK] != 0.0)
     I_dot = current_rate(V, I, omega_motor, R_m + R_batt, L_sr, L_d)
 
     # powers [W]; a wheel at rest (or a stage value just below zero) dissipates nothing

@@ -34,6 +34,19 @@ def interp(tab, k, q):
 
 
 @njit(cache=True, inline="always")
+def interp_slope(tab, k, q):
+    """Row 1 of table k at q (as interp), and its slope there (0 beyond either end)."""
+    xs = tab[k, 0]
+    j = _segment(xs, q)
+    if j == 0:
+        return tab[k, 1, 0], 0.0
+    h = xs[j] - xs[j - 1]
+    f = (q - xs[j - 1]) / h
+    dy = tab[k, 1, j] - tab[k, 1, j - 1]
+    return tab[k, 1, j - 1] + dy * f, dy / h
+
+
+@njit(cache=True, inline="always")
 def interp2(tab, k, q):
     """Rows 1 and 2 of table k at q (one segment search)."""
     xs = tab[k, 0]
