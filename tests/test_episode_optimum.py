@@ -185,3 +185,41 @@ def test_harness_on_two_seeds_with_a_baseline(tmp_path, monkeypatch):
             assert a["NS_c"] == 0.0 or (math.isnan(a["NS_c"]) and ep["headroom_ac"] < 0.02)
     assert 0.0 <= ac["finish_rate"] <= 1.0
     assert "| constant |" in table(res)
+
+
+def test_evaluate_judges_circuit_days_against_their_optimum(tmp_path):
+    """python evaluate.py --format SilesiaLap --policy adaptive_cruise --seeds ... --json: one
+    row per episode with the per-episode yardsticks, a summary per policy."""
+    import json
+
+    from agents.cli.evaluate import main
+
+    out = tmp_path / "out.json"
+    assert main(["--format", "SilesiaLap", "--policy", "adaptive_cruise", "--policy", "constant",
+                 "--seeds", "1000000-1000001", "--json", str(out), "--no-plot"]) == 0
+    res = json.loads(out.read_text())
+    assert res["format"] == "SilesiaLap" and res["seeds"] == [1000000, 1000001]
+    rows = res["episodes"]
+    assert {(r["seed"], r["policy"]) for r in rows} == {
+        (s, p) for s in (1000000, 1000001) for p in ("adaptive_cruise", "constant")}
+    for r in rows:
+        assert set(r) >= {"seed", "finished", "J_Wh", "J_star_Wh", "overspend", "G_c", "NS_c"}
+        if r["finished"]:
+            assert r["overspend"] == pytest.approx((r["J_Wh"] - r["J_star_Wh"]) / r["J_star_Wh"])
+            assert r["G_c"] == pytest.approx(max(r["overspend"], 0.0), abs=1e-12)
+    ns_ac = [r["NS_c"] for r in rows if r["policy"] == "adaptive_cruise"]
+    assert any(math.isfinite(x) for x in ns_ac)             # NaN: too little headroom
+    assert all(x == pytest.approx(0.0, abs=1e-12) for x in ns_ac if math.isfinite(x))
+    summary = {s["policy"]: s for s in res["summary"]}
+    assert set(summary) == {"adaptive_cruise", "constant"}
+    for s in summary.values():
+        assert 0.0 <= s["finish_rate"] <= 1.0
+        assert {"mean", "mean_ci", "iqm", "iqm_ci", "n"} <= set(s["G_c"]) and "iqm" in s["NS_c"]
+
+
+def test_evaluate_seeds_are_for_circuits(capsys):
+    from agents.cli.evaluate import main
+
+    with pytest.raises(SystemExit):
+        main(["--format", "Sprint", "--policy", "full", "--seeds", "1-3"])
+    assert "circuit formats" in capsys.readouterr().err

@@ -5,8 +5,12 @@ The command is ``python evaluate.py`` = ``python -m agents evaluate`` (agents/cl
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
+from agents.cache import json_default
+from agents.evaluation.heldout import evaluate as heldout_evaluate
+from agents.evaluation.heldout import table as heldout_table
 from agents.evaluation.scores import evaluate_specs, save_results
 from agents.registry import expand_spec, is_run_spec, run_env_config, run_format
 from agents.rl.experiment import format_of
@@ -42,3 +46,41 @@ def evaluate_policies(specs, fmt=None, *, episodes=None, seed=0, randomize=False
                          which=which, record=plot)
     files = save_results(res, Path(out or f"eval/{fmt}"), plot=plot)
     return res, files
+
+
+def judge_on_circuit(specs, fmt, seeds, *, params=None, json_path=None, out=None,
+                     log=print) -> dict:
+    """Policies on a circuit format's randomised days (one per condition seed), each judged
+    against that day's own optimum J*_c (docs/circuit_metrics.md): one row per episode (seed,
+    finished, J, J*_c, signed overspend (J - J*_c) / J*_c, G_c, NS_c) and one summary per
+    policy (finish rate, mean overspend, G_c and NS_c with IQM and 95 % CI). Optima of seeds
+    not yet cached are solved and cached, each with its time printed."""
+    fmt = format_of(fmt)
+    res = heldout_evaluate(fmt, seeds, list(specs), rivals=(), params=params,
+                           solve_missing=True, log=log)
+    names = [r["policy"] for r in res["rows"]]
+    rows = []
+    for ep in res["episodes"]:
+        for name in names:
+            e, J_star = ep[name], ep["J_star_Wh"]
+            rows.append({"seed": ep["seed"], "policy": name, "finished": e["finished"],
+                         "dnf_reason": e["dnf_reason"], "J_Wh": e["J_Wh"],
+                         "J_star_Wh": J_star, "overspend": (e["J_Wh"] - J_star) / J_star,
+                         "G_c": e["G_c"], "NS_c": e["NS_c"]})
+    summary = [{"policy": r["policy"], "episodes": r["episodes"],
+                "finish_rate": r["finish_rate"], "overspend": r["overspend"], "G_c": r["G_c"],
+                "NS_c": r["NS_c"], "dnf_reasons": r["dnf_reasons"]} for r in res["rows"]]
+    result = {"format": fmt, "seeds": list(seeds), "car": "freewheel" if res["freewheel"] or (
+        params is not None and params.powertrain.freewheel) else "default",
+        "reference": res["reference"], "episodes": rows, "summary": summary,
+        "seconds": res["seconds"]}
+    log(heldout_table(res))
+    if json_path is not None:
+        Path(json_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(json_path).write_text(json.dumps(result, indent=1, default=json_default))
+        log(f"\n{len(rows)} episode rows and {len(summary)} summaries: {json_path}")
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "eval.json").write_text(json.dumps(res, indent=1, default=json_default))
+        (Path(out) / "table.md").write_text(heldout_table(res) + "\n")
+    return result

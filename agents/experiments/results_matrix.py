@@ -29,13 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.drivers.tuned import CIRCUIT_FORMATS, STRAIGHT_FORMATS
 from agents.evaluation.scores import evaluate_specs, format_table
 from agents.registry import optimum_available
 from agents.rl.experiment import env_folder_name, latest_checkpoint
 
-FORMATS = ("Sprint", "TimeTrial", "EnergyBudget", "Eco")
+FORMATS = STRAIGHT_FORMATS
 #: every format --formats accepts: the straight ones (the default) and the circuits
-CIRCUIT_FORMATS = ("SilesiaLap", "SilesiaStop", "SilesiaRace")
 ALL_FORMATS = FORMATS + CIRCUIT_FORMATS
 #: the checkout: the trainings run ``python -m agents train`` from any folder (not installed)
 PROJECT_ROOT = Path(__file__).resolve().parents[2]

@@ -36,6 +36,7 @@ import tempfile
 from pathlib import Path
 
 from agents.design.gear import SWEEP_BUDGET
+from agents.drivers.tuned import CIRCUIT_FORMATS, STRAIGHT_FORMATS
 from agents.experiments.sweep_trial import (
     PROJECT_ROOT,
     SINGLE_THREAD_ENV,
@@ -47,9 +48,8 @@ from agents.experiments.sweep_trial import (
 from agents.rl.experiment import parse_value
 from mvm_env import CarParams
 
-FORMATS = ("Sprint", "TimeTrial", "EnergyBudget", "Eco")
+FORMATS = STRAIGHT_FORMATS
 #: every format --formats accepts: the straight ones (the default) and the circuits
-CIRCUIT_FORMATS = ("SilesiaLap", "SilesiaStop", "SilesiaRace")
 ALL_FORMATS = FORMATS + CIRCUIT_FORMATS
 DISTRIBUTIONS = ("loguniform", "uniform", "int", "choice")
 #: retries of a trial whose worker died (each continues from the run's last checkpoint)

@@ -353,6 +353,8 @@ def episode_optimum(env="SilesiaLap", seed=None, config=None, *, params=None, fr
                                 f"{seed if seed is not None else 'nominal'}"
                                 f"{' --freewheel' if fw else ''}{' --gusts' if gusts else ''}")
     race = episode_race(ep, stop_at)
+    log(f"[{fmt}] seed {seed}: its per-episode optimum is not cached; solving it"
+        f"{' with its gusts' if gusts else ''} (minutes)")
     t0 = time.perf_counter()
     opt = reference_optimum(race, ep["params"], st, log=log)
     Js = None
@@ -383,6 +385,8 @@ def episode_optimum(env="SilesiaLap", seed=None, config=None, *, params=None, fr
             out["replay"] = {"error": f"{type(e).__name__}: {e}"}
     if cache:
         write_json(cache_dir(fmt) / f"{key}.json", out, default=json_default)
+    log(f"[{fmt}] seed {seed}: solved in {seconds:.0f} s, J*_c = {out['J_star_Wh']:.3f} Wh"
+        f"{f' (cached in {cache_dir(fmt)})' if cache else ''}")
     return out
 
 
