@@ -4,7 +4,7 @@ edit), so that a first step that takes minutes does not look like a hang."""
 import sys
 
 #: what a cold compile of one kernel entry took, docs/experiments/speed.md section 8
-COLD_COMPILE = "about 2 minutes on 2 cores"
+COLD_COMPILE = "about 40-55 s on 2 cores"
 
 _seen: set = set()
 

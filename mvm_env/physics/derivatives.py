@@ -48,9 +48,8 @@ def rhs(y, V, M_brake, p, tab, dy, o):
     Writes the derivative into dy and every intermediate quantity into o (layout.OUTPUT_NAMES).
     Returns 0, or the fault code (layout.FAULT_NAMES) this state is in.
     """
-    if p[P_FREEWHEEL] != 0.0 and y[FREE] != 0.0:
-        return _rhs(y, V, M_brake, p, tab, dy, o, True, True)
-    return _rhs(y, V, M_brake, p, tab, dy, o, True, False)
+    # the mode a run-time flag: one inlined copy of _rhs serves both (not the hot path)
+    return _rhs(y, V, M_brake, p, tab, dy, o, True, p[P_FREEWHEEL] != 0.0 and y[FREE] != 0.0)
 
 
 @njit(cache=True)
@@ -59,7 +58,7 @@ def rhs_state(y, V, M_brake, p, tab, dy):
     # the clutch's mode as a constant: the paper's car compiles without the overrun branches
     if p[P_FREEWHEEL] != 0.0 and y[FREE] != 0.0:
         return _rhs_overrun(y, V, M_brake, p, tab, dy)
-    return _rhs(y, V, M_brake, p, tab, dy, dy, False, False)
+    return rhs_chained(y, V, M_brake, p, tab, dy)        # a call: no third copy of _rhs
 
 
 @njit(cache=True)
@@ -234,30 +233,26 @@ def _rhs(y, V, M_brake, p, tab, dy, o, write_o, free):
         M_stall = electromagnetic_torque(I_stall, inductances(I_stall, tab)[0]) - M_res
 
     # the load-transfer loop: a step on N_b with the analytic slope and curvature, then secant
-    # (N_b_next is quadratic between the kinks of mu_roll, k and the holds)
+    # (N_b_next is quadratic between the kinks of mu_roll, k and the holds); one call site of
+    # _at_load, since each inlined copy costs seconds of compile time
     m0 = p[P_M0]
     N0 = m0 * g_n * p[P_L_F] / (p[P_L_F] + p[P_L_B])
-    r = _at_load(N0, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_air, M_em_c,
-                 M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin, M_stall)
-    r0 = r[0] - N0
-    N1 = r[0]
     tol = 1e-13 * (m0 + p[P_M_F] + p[P_M_B]) * g
-    if abs(r0) > tol:
-        N1 = _first_step(N0, r0, r[19], r[20])
+    N1, r0 = N0, 0.0
+    for it in range(_LOOP_ITER + 2):       # at N0, a step on the loop's quadratic, then secant
         r = _at_load(N1, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_air,
                      M_em_c, M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin, M_stall)
         r1 = r[0] - N1
-        for _ in range(_LOOP_ITER):
+        if it == 0:
             if abs(r1) <= tol:
-                break
-            d = r1 - r0
-            N2 = N1 + r1 if d == 0.0 else N1 - r1 * (N1 - N0) / d
-            N0, r0, N1 = N1, r1, N2
-            r = _at_load(N1, p, tab, v_s, omega_f, omega_b, mu_f, mu_b, cd, e, g_n, g_t, F_air,
-                         M_em_c, M_res_c, M_brakef, M_brakeb, J_rc, M_em, M_spin, M_stall)
-            r1 = r[0] - N1
-    else:
-        N1 = N0
+                break                      # N0 stands
+            r0, N1 = r1, _first_step(N0, r1, r[19], r[20])
+            continue
+        if abs(r1) <= tol or it == _LOOP_ITER + 1:
+            break
+        d = r1 - r0
+        N2 = N1 + r1 if d == 0.0 else N1 - r1 * (N1 - N0) / d
+        N0, r0, N1 = N1, r1, N2
     (_, a_s, N_f, F_nf, F_nb, F_tf, F_tb, F_cf, F_cb, M_rollf, M_rollb, M_brakef, M_brakeb,
      eps_f, eps_b, M_load, M_wheel, M_body, rolled_back, _, _) = r
     N_b = N1

@@ -18,7 +18,7 @@ from .audit import audit_fails
 from .derivatives import rhs, rhs_state
 from .layout import (F_AUDIT, F_LIFT, F_OFF_TRACK, F_ROLLBACK, F_STEP, F_STIFF, FAULT, FREE,
                      I_M, N_OUT, N_STATE, OMEGA_B, OMEGA_F, OMEGA_R, P_FREEWHEEL, V_S)
-from .rk4 import clutch_mode, rk4_step
+from .rk4 import clutch_mode, copy_into, rk4_step
 from .step_size import (H_MIN, M_SHADOW, STAB_LIMIT, damped_radius, error_ratio, refine,
                         stable_steps, stage_ratio)
 
@@ -43,11 +43,13 @@ def _run(y, V, M_brake, p, tab, h, n, guard, k, yt, o, m, Y_rec, O_rec, r, V_out
         rk4_step(y, V, M_brake, p, tab, h, k, yt, o)
         if guard and stage_ratio(k, p) > STAB_LIMIT:
             return i + 1
-        if (i + 1) % every == 0:
+        # O_rec None (no rows, rk4_period): numba prunes the recording before typing, so the
+        # kernels that record nothing never compile rhs (the outputs)
+        if O_rec is not None and (i + 1) % every == 0:
             q = r + (i + 1) // every - 1
             last = q == r + m - 1
             rhs(y, V_out if last else V, M_out if last else M_brake, p, tab, yt, O_rec[q])
-            Y_rec[q] = y
+            copy_into(Y_rec[q], y)
     return 0
 
 
@@ -88,10 +90,10 @@ def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out)
         if _unstable(y, V, M_brake, p, tab, h):
             y[FAULT] = F_STEP
             return 0
-        i = 0
+        i = np.int64(0)      # not a literal 0: that would compile _run once more
         while True:          # a tripped guard is checked against the eigenvalues there
             i = _run(y, V, M_brake, p, tab, h, n_fixed, True, k, yt, o, m, Y_rec, O_rec, r,
-                     V_out, M_out, i)
+                     V_out, M_out, i, n_fixed)
             if i == 0 or _unstable(y, V, M_brake, p, tab, h):
                 break
         if i > 0 or (y[FAULT] != 0.0 and _unstable(y, V, M_brake, p, tab, h)):
@@ -118,18 +120,18 @@ def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out)
         h = T / n
         # the first 1 + M_SHADOW steps, and a shadow run whose first step is two halves
         j = min(n, 1 + M_SHADOW) if n < n_acc else 0
-        shadow[:] = y0
+        copy_into(shadow, y0)
         if j > 0:
             rk4_step(shadow, V, M_brake, p, tab, 0.5 * h, k, yt, o)
             rk4_step(shadow, V, M_brake, p, tab, 0.5 * h, k, yt, o)
         for _ in range(j - 1):
             rk4_step(shadow, V, M_brake, p, tab, h, k, yt, o)
         stable = _run(y, V, M_brake, p, tab, h, n, True, k, yt, o, m, Y_rec, O_rec, r, V_out,
-                      M_out, 0, j) == 0
+                      M_out, np.int64(0), j) == 0
         if j > 0 and stable and y[FAULT] == 0.0 and shadow[FAULT] == 0.0:
             ratio = error_ratio(y, shadow, h, P_batt)
             if ratio > 1.0:
-                y[:] = y0
+                copy_into(y, y0)
                 n = min(refine(n, ratio), n_acc)
                 continue
         if stable and y[FAULT] == 0.0:
@@ -143,7 +145,7 @@ def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out)
             if y[FAULT] == 0.0:
                 y[FAULT] = F_STIFF
             return n
-        y[:] = y0
+        copy_into(y, y0)
         n = min(max(4 * n, n_confirm if stable else 0), n_max)
     y[FAULT] = F_STIFF                   # no pass stood: never return a period not integrated
     return n
@@ -157,7 +159,7 @@ def rk4_period(y, V, M_brake, p, tab, T, n_fixed):
     number of steps of the pass that stands (0 for a car that already has a fault).
     """
     none = np.empty((0, N_STATE))           # no rows recorded
-    return _period(y, V, M_brake, p, tab, T, n_fixed, 0, none, none, 0, V, M_brake)
+    return _period(y, V, M_brake, p, tab, T, n_fixed, 0, none, None, 0, V, M_brake)
 
 
 @njit(cache=True)
@@ -168,7 +170,7 @@ def rk4_advance(y, V, M_brake, p, tab, dt, n_steps):
     yt = np.empty(N_STATE)
     o = np.empty(N_OUT)
     none = np.empty((0, N_STATE))
-    _run(y, V, M_brake, p, tab, dt, n_steps, False, k, yt, o, 0, none, none, 0, V, M_brake)
+    _run(y, V, M_brake, p, tab, dt, n_steps, False, k, yt, o, 0, none, None, 0, V, M_brake)
 
 
 @njit(cache=True)

@@ -11,13 +11,14 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def _segment(xs, q):
-    """j such that xs[j-1] <= q < xs[j] (1 <= j), or 0 if q <= xs[0]."""
-    if q <= xs[0]:
+def _segment(tab, k, q):
+    """j such that x[j-1] <= q < x[j] (1 <= j), or 0 if q <= x[0], on the x row tab[k, 0]
+    (indexed in place: a row view would cost an NRT incref and decref per lookup)."""
+    if q <= tab[k, 0, 0]:
         return 0
-    last = xs.shape[0] - 1
+    last = tab.shape[2] - 1
     j = 1
-    while j < last and q >= xs[j]:
+    while j < last and q >= tab[k, 0, j]:
         j += 1
     return j
 
@@ -25,23 +26,21 @@ def _segment(xs, q):
 @njit(cache=True, inline="always")
 def interp(tab, k, q):
     """Row 1 of table k at q."""
-    xs = tab[k, 0]
-    j = _segment(xs, q)
+    j = _segment(tab, k, q)
     if j == 0:
         return tab[k, 1, 0]
-    f = (q - xs[j - 1]) / (xs[j] - xs[j - 1])
+    f = (q - tab[k, 0, j - 1]) / (tab[k, 0, j] - tab[k, 0, j - 1])
     return tab[k, 1, j - 1] + (tab[k, 1, j] - tab[k, 1, j - 1]) * f
 
 
 @njit(cache=True, inline="always")
 def interp_slope(tab, k, q):
     """Row 1 of table k at q (as interp), and its slope there (0 beyond either end)."""
-    xs = tab[k, 0]
-    j = _segment(xs, q)
+    j = _segment(tab, k, q)
     if j == 0:
         return tab[k, 1, 0], 0.0
-    h = xs[j] - xs[j - 1]
-    f = (q - xs[j - 1]) / h
+    h = tab[k, 0, j] - tab[k, 0, j - 1]
+    f = (q - tab[k, 0, j - 1]) / h
     dy = tab[k, 1, j] - tab[k, 1, j - 1]
     return tab[k, 1, j - 1] + dy * f, dy / h
 
@@ -49,11 +48,10 @@ def interp_slope(tab, k, q):
 @njit(cache=True, inline="always")
 def interp2(tab, k, q):
     """Rows 1 and 2 of table k at q (one segment search)."""
-    xs = tab[k, 0]
-    j = _segment(xs, q)
+    j = _segment(tab, k, q)
     if j == 0:
         return tab[k, 1, 0], tab[k, 2, 0]
-    f = (q - xs[j - 1]) / (xs[j] - xs[j - 1])
+    f = (q - tab[k, 0, j - 1]) / (tab[k, 0, j] - tab[k, 0, j - 1])
     y1 = tab[k, 1, j - 1] + (tab[k, 1, j] - tab[k, 1, j - 1]) * f
     y2 = tab[k, 2, j - 1] + (tab[k, 2, j] - tab[k, 2, j - 1]) * f
     return y1, y2

@@ -41,6 +41,16 @@ LOCATE_ITER = 30
 
 
 @njit(cache=True)
+def copy_into(dst, src):
+    """dst[:] = src for two vectors of one length, as a loop (a slice assignment compiles numba's
+    shape-mismatch message, its string formatting, into every kernel that has one)."""
+    if dst.shape[0] != src.shape[0]:
+        raise ValueError("copy_into: the vectors differ in length")
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True)
 def _project(y, p, tab, a0, J_back):
     """v, omega_f, omega_b, I >= 0; J_back is the inertia that turns with omega_b."""
     removed = 0.0
@@ -159,8 +169,8 @@ def _locate(y, y0, V, M_brake, p, tab, dt, k, yt, release, g_lo, g_hi, k1):
         if not g_hi - g_lo > 0.0 or hi - lo <= 1e-15:
             break
         theta = lo - g_lo * (hi - lo) / (g_hi - g_lo)
-        y[:] = y0
-        f = _stages(y, V, M_brake, p, tab, theta * dt, k, yt, 0)
+        copy_into(y, y0)
+        f = _stages(y, V, M_brake, p, tab, theta * dt, k, yt, np.int64(0))
         g = _switch_gap(y, V, M_brake, p, tab, release, k1)
         if abs(g) <= tol or not math.isfinite(g):
             break
@@ -190,7 +200,7 @@ def _freewheel_step(y, V, M_brake, p, tab, dt, k, yt, o):
     f = clutch_mode(y, V, M_brake, p, tab, k[0])
     a0 = k[0, V_S]
     y0 = o[:N_STATE]
-    y0[:] = y
+    copy_into(y0, y)
     f = _stages(y, V, M_brake, p, tab, dt, k, yt, f)
     theta = 1.0
     if y[FREE] == 0.0:
@@ -199,15 +209,17 @@ def _freewheel_step(y, V, M_brake, p, tab, dt, k, yt, o):
         if releases(yt, k[3, OMEGA_B], p, tab) and not releases(y0, k[0, OMEGA_B], p, tab):
             k1 = np.empty(N_STATE)             # (k keeps the step's stages for the guard)
             g_lo = -clutch_torque(y0, k[0, OMEGA_B], p, tab)
-            g_hi = _switch_gap(y, V, M_brake, p, tab, True, k1)
+            # np.bool_: a run-time flag, not a literal (one compiled _locate, _switch_gap)
+            g_hi = _switch_gap(y, V, M_brake, p, tab, np.bool_(True), k1)
             if g_lo < 0.0 and g_hi >= 0.0 and not (y0[OMEGA_B] <= 0.0 and k[0, OMEGA_B] <= 0.0):
-                theta, f1 = _locate(y, y0, V, M_brake, p, tab, dt, k, yt, True, g_lo, g_hi, k1)
+                theta, f1 = _locate(y, y0, V, M_brake, p, tab, dt, k, yt, np.bool_(True), g_lo,
+                                    g_hi, k1)
                 f = max(f, f1)
                 _coupled_end(y, i12)
     elif slip_speed(y, i12) >= 0.0:            # the rotor caught up within the step
         g_lo = slip_speed(y0, i12)
         if g_lo < 0.0:
-            theta, f1 = _locate(y, y0, V, M_brake, p, tab, dt, k, yt, False, g_lo,
+            theta, f1 = _locate(y, y0, V, M_brake, p, tab, dt, k, yt, np.bool_(False), g_lo,
                                 slip_speed(y, i12), yt)
             f = max(f, f1)
         engage(y, p)                           # what mismatch is left: a plastic impact
