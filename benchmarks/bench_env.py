@@ -536,9 +536,11 @@ def main(argv=None):
     numba.set_num_threads(1)
     print(f"[3/4] N = 256 done (load {_load()})", flush=True)
 
-    # 4. env overhead beyond the kernel: a 1-substep probe and the default config
-    probes = (_overhead_probes({"control_dt": DEFAULT_DT, "physics_dt": DEFAULT_DT},
-                               1000 if a.quick else 4000, "1 substep (control_dt = physics_dt)")
+    # 4. env overhead beyond the kernel: a 0.1 ms control step (a fixed step of DEFAULT_DT
+    # from rest fails the energy audit when brake and drive fight, so the kernel chooses its
+    # step: one or a few substeps) and the default config
+    probes = (_overhead_probes({"control_dt": 1e-4}, 1000 if a.quick else 4000,
+                               "control_dt = 1e-4 s (a few substeps)")
               + _overhead_probes({"control_dt": cdt}, 50 if a.quick else 200,
                                  f"default config ({round(cdt / DEFAULT_DT)} substeps)"))
     R4 = R if a.quick else max(R, 7)
@@ -596,7 +598,7 @@ def main(argv=None):
     ok = max(o_raw, o_def) <= TARGET_OVERHEAD_US
     print(f"| env overhead beyond the kernel <= {TARGET_OVERHEAD_US:.0f} us per step "
           f"(MVMRaceEnv.step, thread CPU) | {o_def:.1f} us at the default config (95%: "
-          f"{d_lo:.1f} .. {d_hi:.1f}), {o_raw:.2f} us with 1 substep; through gym's wrappers "
+          f"{d_lo:.1f} .. {d_hi:.1f}), {o_raw:.2f} us at control_dt 1e-4 s; through gym's wrappers "
           f"{o_def_made:.1f} / {o_made:.2f} us | {'PASS' if ok else 'FAIL'} |")
     ratios = [s_ / p_ for s_, p_ in zip(ser.wall, par.wall)]
     best = min(ser.wall) / min(par.wall)

@@ -6,7 +6,8 @@ the trees round by round, each measurement in a fresh interpreter (warmed up fir
 
 Rows: ``core`` (rk4_advance, a full-voltage launch at DEFAULT_DT: substeps per CPU s),
 ``<id> random`` (uniform random actions from one seeded generator, single env, reset at every
-episode end: car-steps per CPU s), ``<id> vec64`` (the native vector env, 64 cars). Each row
+episode end: car-steps per CPU s), ``<id> vec64`` (the native vector env, 64 cars) and
+``<id> SyncVectorEnv 64`` (gymnasium's, of 64 single envs; its ratio to vec64 is printed). Each row
 gives the median over rounds per tree and the ratio this tree / base. CPU time of the child
 process, so other load on a shared machine counts less than in wall time.
 """
@@ -50,7 +51,10 @@ else:
                     env.reset()
         cars = 1
     else:
-        env = gym.make_vec(arg, num_envs=64, vectorization_mode="vector_entry_point")
+        if kind == "sync":
+            env = gym.vector.SyncVectorEnv([lambda: gym.make(arg)] * 64)
+        else:
+            env = gym.make_vec(arg, num_envs=64, vectorization_mode="vector_entry_point")
         env.action_space.seed(0)
         env.reset(seed=0)
         def run(k):
@@ -83,6 +87,7 @@ def main(argv=None) -> None:
     rows += [(f"{i} random", "random", i, 2000) for i in args.ids]
     if args.vec:
         rows += [(f"{i} vec64", "vec", i, 60) for i in args.ids]
+        rows += [(f"{i} SyncVectorEnv 64", "sync", i, 60) for i in args.ids]
     for tree in trees.values():                    # compile or load each tree's kernels first
         for _, kind, arg, _ in rows:
             child(tree, kind, arg, 1)
@@ -96,6 +101,10 @@ def main(argv=None) -> None:
         out[name] = dict(rates=rates, median=med, ratio=med["this"] / med["base"])
         print(f"{name:32s} this {med['this']:12,.0f}/CPU-s  base {med['base']:12,.0f}/CPU-s  "
               f"ratio {med['this'] / med['base']:.2f}", flush=True)
+    for i in args.ids if args.vec else ():
+        n, y = out[f"{i} vec64"]["median"], out[f"{i} SyncVectorEnv 64"]["median"]
+        print(f"{i}: native vector env / SyncVectorEnv at 64 cars: this {n['this'] / y['this']:.2f}"
+              f", base {n['base'] / y['base']:.2f}")
     if args.json:
         meta = dict(date=time.strftime("%Y-%m-%d"), base=str(trees["base"]),
                     load=os.getloadavg()[0], cpus=os.cpu_count())

@@ -104,6 +104,14 @@ def test_the_step_divides_the_period_and_grows_on_the_cruise():
     assert n.min() >= round(0.1 / H_MAX)
 
 
+# a launch, then random controls every 0.1 s: a voltage, or (p = 0.15) none and a brake
+_rng = np.random.default_rng(9)
+_coast = _rng.random(250) < 0.15
+_driven = np.arange(250) >= 30
+RANDOM_V = np.where(~_driven, V_FULL, np.where(_coast, 0.0, _rng.uniform(0, V_FULL, 250)))
+RANDOM_M = np.where(_driven & _coast, _rng.uniform(0.0, 200.0, 250), 0.0)
+
+
 @pytest.mark.parametrize("name,kw", [
     ("launch", dict(duration=20.0, voltage=V_FULL)),
     ("cruise", dict(duration=60.0, voltage=lambda t: V_FULL if t < 4 else 17.3)),
@@ -111,6 +119,7 @@ def test_the_step_divides_the_period_and_grows_on_the_cruise():
                    brake_torque=lambda t: 0.0 if t < 10 else 300.0)),
     ("track", dict(duration=60.0, voltage=lambda t: V_FULL if t < 3 else 15.0,
                    track="silesia_ring_2025")),
+    ("random", dict(duration=25.0, voltage=RANDOM_V, brake_torque=RANDOM_M)),
 ])
 def test_chosen_step_agrees_with_a_fine_fixed_step(name, kw):
     """Against RK4 at DEFAULT_DT / 4 (2e-7 m/s from Radau over these runs, the accuracy

@@ -28,6 +28,14 @@ from .step_size import (H_MIN, M_SHADOW, STAB_LIMIT, damped_radius, error_ratio,
 # finer step) confirms it; an explicit physics_dt has no default (None: the chosen step).
 DEFAULT_DT = 2e-4
 N_REDO = 6          # finer passes of one period before its fault stands (x4 each)
+# a period that accuracy refines to DEFAULT_DT (not from a car or wheel held at rest) is
+# integrated on graded steps instead: h = T / max(GRADE_N, n_stable), the first GRADE_LEVELS
+# steps of h as 2^L substeps (L = GRADE_LEVELS..1: 0.1, 0.2, 0.4, 0.8 ms after the control
+# jump, where the error is made), then h. It stands only if it closes as a uniform pass would
+# (no guard trip, no fault, the energy audit) and nothing came to rest; else again on twice
+# the steps, and at DEFAULT_DT from 500 (or at once, after a stop within the period).
+GRADE_N = 64
+GRADE_LEVELS = 4
 
 
 @njit(cache=True)
@@ -115,9 +123,44 @@ def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out)
     at_rest = y0[V_S] == 0.0 and y0[OMEGA_F] == 0.0 and y0[OMEGA_B] == 0.0 and y0[I_M] == 0.0
     n_acc = n_confirm * (4 if at_rest else 1)
     shadow = np.empty(N_STATE)
+    n_stab = n
+    # not from a car or wheel held at rest: its release within the period brings a stiff mode (the
+    # tyre) that the step chosen at the start left out (damped_radius), which the coarse graded
+    # step then misses (a current held at zero may start graded: excluding it cost track_pg 6x)
+    held = y0[V_S] == 0.0 or y0[OMEGA_F] == 0.0 or y0[OMEGA_B] == 0.0
+    # nor for a freewheel car: its clutch switches inside the period are located per step,
+    # and on the coarse step an 11-lap race moved 1.6e-4 of its energy
+    graded = m <= 1 and not held and p[P_FREEWHEEL] == 0.0
+    n_g = n_acc
     for _attempt in range(N_REDO + 8):
         n = min(g * ((n + g - 1) // g), n_max)
         h = T / n
+        if graded and n == n_acc:
+            graded = False
+            n_g = max(GRADE_N, n_stab)
+        while n == n_acc and n_g < n_acc:
+            h_g = T / n_g
+            ok = True
+            n_sub = 0
+            for lev in range(GRADE_LEVELS, 0, -1):
+                if ok and y[FAULT] == 0.0:
+                    ok = _run(y, V, M_brake, p, tab, h_g / 2 ** lev, 2 ** lev, True, k, yt, o,
+                              np.int64(0), Y_rec, O_rec, r, V_out, M_out) == 0
+                n_sub += 2 ** lev
+            n_c = n_g - GRADE_LEVELS
+            if ok and y[FAULT] == 0.0:
+                ok = _run(y, V, M_brake, p, tab, h_g, n_c, True, k, yt, o, np.int64(0), Y_rec,
+                          O_rec, r, V_out, M_out) == 0
+            # a wheel or the car come to rest within the period: a hold event the coarse step
+            # does not locate (a wheel locking under a hard brake), so the uniform pass decides
+            stopped = y[V_S] == 0.0 or y[OMEGA_F] == 0.0 or y[OMEGA_B] == 0.0
+            if ok and y[FAULT] == 0.0 and not stopped and not audit_fails(y0, y, p, tab, True):
+                if O_rec is not None and m == 1:
+                    rhs(y, V_out, M_out, p, tab, yt, O_rec[r])
+                    copy_into(Y_rec[r], y)
+                return n_sub + n_c
+            copy_into(y, y0)     # else graded again on twice the steps, then as before
+            n_g = n_acc if stopped else 2 * n_g
         # the first 1 + M_SHADOW steps, and a shadow run whose first step is two halves
         j = min(n, 1 + M_SHADOW) if n < n_acc else 0
         copy_into(shadow, y0)
