@@ -124,9 +124,10 @@ def _period(y, V, M_brake, p, tab, T, n_fixed, m, Y_rec, O_rec, r, V_out, M_out)
     n_acc = n_confirm * (4 if at_rest else 1)
     shadow = np.empty(N_STATE)
     n_stab = n
-    # not from a car or wheel held at rest: its release within the period brings a stiff mode (the
-    # tyre) that the step chosen at the start left out (damped_radius), which the coarse graded
-    # step then misses (a current held at zero may start graded: excluding it cost track_pg 6x)
+    # not from a car or wheel held at rest: its release within the period brings a stiff mode
+    # (the tyre) that the step chosen at the start left out (damped_radius), which the coarse
+    # graded step would miss; a current at zero may start graded (leaving those periods out
+    # too made the track_pg scenario's error 6x larger)
     held = y0[V_S] == 0.0 or y0[OMEGA_F] == 0.0 or y0[OMEGA_B] == 0.0
     # nor for a freewheel car: its clutch switches inside the period are located per step,
     # and on the coarse step an 11-lap race moved 1.6e-4 of its energy
